@@ -1,0 +1,19 @@
+cmake_minimum_required(VERSION 3.8)
+project(hexo_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+
+# Every .msg file in msg/ is an interface: adding a message is adding a file.
+file(GLOB _msg_files RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" CONFIGURE_DEPENDS "msg/*.msg")
+list(SORT _msg_files)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  ${_msg_files}
+  DEPENDENCIES builtin_interfaces std_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,1 @@
+"""hexo_can_bridge."""

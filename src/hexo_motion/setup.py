@@ -1,0 +1,31 @@
+"""ament_python package hexo_motion (installed by colcon; `ros2 run hexo_motion <exe>` finds lib/hexo_motion/<exe>)."""
+import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = "hexo_motion"
+here = os.path.dirname(os.path.abspath(__file__))
+config_dir = os.path.relpath(os.path.join(here, "..", "..", "config"), here)
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", sorted(glob.glob(os.path.join(config_dir, "*")))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="HEXO motion team",
+    maintainer_email="hexo@example.org",
+    description=open(os.path.join(here, "package.xml")).read().split("<description>")[1].split("</description>")[0],
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+        "hexo-bench = hexo_motion.bench.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,30 @@
+"""Suite-wide guards: DDS traffic stays on this machine, and shared real data is located once."""
+import os
+import pathlib
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+GAIT_DATA = pathlib.Path(os.environ.get("HEXO_GAIT_DATA", REPO.parent / "shared" / "data" / "gait"))
+
+# Never let a test's DDS participant use UDP (multicast discovery would leave the machine).
+os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"
+os.environ.setdefault("ROS_DOMAIN_ID", str((os.getpid() % 200) + 10))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture(scope="session")
+def gait_data_dir() -> pathlib.Path:
+    """The real gait data folder, or a clean skip when it is absent (a user's fresh machine)."""
+    if not GAIT_DATA.is_dir():
+        pytest.skip(f"real gait data not found at {GAIT_DATA} (set HEXO_GAIT_DATA)")
+    return GAIT_DATA
+
+
+def gait_file(name: str) -> pathlib.Path:
+    """Path of one real gait data file, skipping the calling test when it is missing."""
+    path = GAIT_DATA / name
+    if not path.is_file():
+        pytest.skip(f"real gait data file {path} not found")
+    return path
