@@ -5,7 +5,11 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 STAMP_VENV := $(VENV)/.hexo-requirements.stamp
-STAMP_BUILD := install/.hexo-build.stamp
+# BUILD_DIR/INSTALL_DIR can be overridden so parallel work does not share one colcon workspace.
+BUILD_DIR ?= build
+INSTALL_DIR ?= install
+export HEXO_INSTALL := $(abspath $(INSTALL_DIR))
+STAMP_BUILD := $(INSTALL_DIR)/.hexo-build.stamp
 SOURCES := $(shell find msg src config -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 ENV := source tools/env.sh &&
 
@@ -20,8 +24,8 @@ $(STAMP_VENV): requirements.txt tools/bootstrap_venv.sh
 
 build: $(STAMP_BUILD)
 $(STAMP_BUILD): $(STAMP_VENV) $(SOURCES)
-	$(ENV) AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) colcon --log-base build/log build \
-	    --base-paths msg src --build-base build --install-base install --merge-install \
+	$(ENV) AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) colcon --log-base $(BUILD_DIR)/log build \
+	    --base-paths msg src --build-base $(BUILD_DIR) --install-base $(INSTALL_DIR) --merge-install \
 	    --event-handlers console_direct- summary+ \
 	    --cmake-args -DPython3_EXECUTABLE=$(CURDIR)/$(VENV)/bin/python -DBUILD_TESTING=OFF
 	touch $@
@@ -44,4 +48,4 @@ demo: build
 	$(ENV) hexo-demo --out results/demo
 
 clean:
-	rm -rf build install log
+	rm -rf $(BUILD_DIR) $(INSTALL_DIR) log

@@ -8,6 +8,9 @@ export HEXO_INSTALL="${HEXO_INSTALL:-$_hexo_root/install}"
 _pyver=$("$HEXO_VENV/bin/python" -c 'import sys;print(f"python{sys.version_info[0]}.{sys.version_info[1]}")')
 export VIRTUAL_ENV="$HEXO_VENV"
 export PATH="$HEXO_INSTALL/bin:$HEXO_VENV/bin:$PATH"
+# Every node is also a console script: put the ament executable folders (lib/<pkg>) on PATH too.
+for _d in "$HEXO_INSTALL"/lib/hexo_*/; do [ -d "$_d" ] && PATH="${_d%/}:$PATH"; done
+unset _d
 export AMENT_PREFIX_PATH="$HEXO_INSTALL:$HEXO_VENV"
 export COLCON_PREFIX_PATH="$HEXO_INSTALL"
 export PYTHONPATH="$HEXO_INSTALL/lib/$_pyver/site-packages${PYTHONPATH:+:$PYTHONPATH}"
