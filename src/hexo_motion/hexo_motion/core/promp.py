@@ -12,19 +12,31 @@ correlations between joints (a wearer who flexes the hip more also flexes the kn
 Learning (Eq. 8-9): every demonstration cycle gets its own ridge-regression weights, their sample
 mean and covariance are the MLE parameters. Two decisions the paper leaves open:
 
-* Positive definiteness. With M demonstrations the sample covariance has rank <= M - 1, so it is
-  singular whenever M <= J*N (e.g. 10 cycles of 4 joints x 10 basis = 40 weights). We shrink it
+* Positive definiteness. With M demonstrations the sample covariance S has rank <= M - 1, so it
+  is singular whenever M <= J*N (e.g. 10 cycles of 4 joints x 10 basis = 40 weights). We shrink it
   toward its own diagonal and add a small floor::
 
       cov_w = (1 - s) * S + s * diag(S) + min_variance * I
 
-  ``s = cov_shrinkage`` (default 0.1) damps the correlations estimated from few cycles while
-  keeping every weight's own variance (the variance band an engineer looks at); the floor
-  ``min_variance`` (default 1e-6 rad^2, i.e. 1 mrad standard deviation) keeps the matrix positive
-  definite even when a weight does not vary at all (M = 1, or a joint held still). Both are
-  parameters of :meth:`ProMP.fit`. A Cholesky factorisation is the positive-definiteness check; it
-  is computed once per model and cached, so Mahalanobis distances, log-likelihoods and sampling are
-  triangular products without any per-call factorisation.
+  Shrinking toward the diagonal damps the correlations estimated from few cycles while keeping
+  every weight's own variance (the variance band an engineer looks at). ``s = cov_shrinkage``
+  defaults to "auto": the closed-form optimal intensity of Schaefer & Strimmer (2005, target "D",
+  a Ledoit-Wolf estimate) s = sum_{i!=j} Var(S_ij) / sum_{i!=j} S_ij^2, clipped to [0, 1], so few
+  or noisy cycles get more shrinkage without a tuned constant. Held-out trajectory log-likelihood
+  (real cycles, N = 10, 2 joints, mean over test cycles and 5 random draws where the split is
+  random; "auto" picked the s in brackets) against fixed s:
+
+      data (train -> test)          s=0     0.05    0.1     0.2     0.5     1.0    auto
+      FDA boys 30 -> 9              60.7    61.5    61.8    61.8    60.8    56.2    61.2 [0.39]
+      FDA boys 5 -> 34 (5 draws)   -34.8    24.8    38.2    48.6    56.9    57.8    58.0 [~0.6]
+      FDA boys 10 -> 29 (5 draws)   36.3    52.0    56.5    60.1    62.7    61.9    62.8 [~0.5]
+      NONAN 8 -> 32 cycles (5 dr.) 230.6   285.6   287.3   287.2   284.9   275.1   286.9 [~0.06]
+
+  The floor ``min_variance`` (default 1e-6 rad^2, i.e. 1 mrad standard deviation) keeps the
+  matrix positive definite even when a weight does not vary at all (M = 1, or a joint held
+  still). Both are parameters of :meth:`ProMP.fit`. A Cholesky factorisation is the
+  positive-definiteness check; it is computed once per model and cached, so Mahalanobis
+  distances, log-likelihoods and sampling are triangular products without per-call factorisation.
 
 * Observation noise Sigma_y (Eq. 7). Demonstrations record positions only, so Sigma_y is a
   diagonal of per-joint POSITION variances: the pooled squared residuals of every demonstration's
@@ -32,7 +44,7 @@ mean and covariance are the MLE parameters. Two decisions the paper leaves open:
   at ``min_variance``. It is what the basis cannot represent plus sensor noise. Velocity variances
   get no observation noise term (nothing was measured to estimate one).
 
-Width default: see :data:`DEFAULT_WIDTH`.
+Width default: h = 25 / N^2 (0.25 for N = 10), measured on real gait, see :func:`default_width`.
 
 All angles are radians; velocities are dq/dz * dz/dt, so they take a phase rate (1 / stride time in
 1/s for a uniformly advancing phase).
@@ -46,14 +58,37 @@ import numpy as np
 
 from .basis import VonMisesBasis
 
-#: Default von Mises width h in the paper's convention exp(cos(2 pi (z - c)) / h).
-#: Measured (see test/core/test_promp_real_gait.py and the width study in the report of the core
-#: work): h = 0.05 taken literally with N = 10 makes the normalised basis almost piecewise constant
-#: (Eq. 17 RMSE ~0.16). A width of the order of the basis spacing is what smooth gait needs.
-DEFAULT_WIDTH = 0.3
+def default_width(num_basis: int) -> float:
+    """Von Mises width h = 25 / N^2 (paper convention exp(cos(2 pi (z - c)) / h)).
+
+    Why: a von Mises bump has an angular standard deviation of about sqrt(h) rad, the centres are
+    2 pi / N apart, so h = 25 / N^2 makes every bump's spread ~0.8 of the spacing whatever N is.
+    Measured per-cycle fit RMSE (ridge 0.01, hip + knee) on the real cycles in ../shared/data/gait
+    (198 NONAN cycles at 200 Hz / 84 phase-averaged gait-signature cycles) and on Eq. 17 (150 steps):
+
+        N = 10:  h = 0.05: 33.4 / 25.9 mrad, Eq.17 0.161  (the paper's h taken literally)
+                 h = 0.10: 14.7 / 10.1 mrad, Eq.17 0.045
+                 h = 0.20: 10.5 /  6.2 mrad, Eq.17 0.0045
+                 h = 0.25: 10.3 /  6.1 mrad, Eq.17 0.0027  <- 25 / N^2, the default
+                 h = 0.30: 10.3 /  6.4 mrad, Eq.17 0.0029
+                 h = 0.50: 12.7 / 11.2 mrad, Eq.17 0.0074
+                 h = 1.00: 27.6 / 29.4 mrad, Eq.17 0.055
+        h = 25 / N^2 for N = 8, 12, 15, 20: 14.4/11.4, 5.4/3.1, 3.3/2.0, 1.9/1.7 mrad,
+        within 10 % of the best width of each N on both data sets (best of h in 0.05 ... 1.0).
+
+    Too narrow bumps make the normalised basis a staircase, too wide ones an ill-conditioned
+    regression that the ridge then flattens.
+    """
+    n = int(num_basis)
+    if n < 1:
+        raise ValueError(f"num_basis must be a positive integer, got {num_basis!r}")
+    return 25.0 / n ** 2
+
+
 DEFAULT_NUM_BASIS = 10
+DEFAULT_WIDTH = default_width(DEFAULT_NUM_BASIS)  # 0.25
 DEFAULT_RIDGE = 1e-2
-DEFAULT_COV_SHRINKAGE = 0.1
+DEFAULT_COV_SHRINKAGE = "auto"
 DEFAULT_MIN_VARIANCE = 1e-6  # rad^2
 
 
@@ -90,6 +125,26 @@ def fit_weights(phase: np.ndarray, values: np.ndarray, basis: VonMisesBasis,
     return w[:, 0] if single else w.T.reshape(-1)
 
 
+def diagonal_shrinkage_intensity(samples: np.ndarray) -> float:
+    """Optimal shrinkage of a sample covariance toward its diagonal, Schaefer & Strimmer (2005)
+    target D: sum_{i!=j} Var(S_ij) / sum_{i!=j} S_ij^2 in [0, 1]; samples (M, d). 1 when M < 3 or
+    there are no off-diagonal correlations to estimate."""
+    x = np.asarray(samples, dtype=float)
+    M, d = x.shape
+    if M < 3 or d < 2:
+        return 1.0
+    x = x - x.mean(axis=0)
+    prods = x[:, :, None] * x[:, None, :]                      # (M, d, d) per-sample products
+    mean_prod = prods.mean(axis=0)
+    s = mean_prod * (M / (M - 1))
+    var_s = np.sum((prods - mean_prod) ** 2, axis=0) * (M / (M - 1) ** 3)
+    off = ~np.eye(d, dtype=bool)
+    denom = np.sum(s[off] ** 2)
+    if denom <= 0.0:
+        return 1.0
+    return float(np.clip(np.sum(var_s[off]) / denom, 0.0, 1.0))
+
+
 @dataclasses.dataclass(frozen=True)
 class TrajectoryDistribution:
     """Eq. 7 marginals at T phases: means and variances per joint, each (T, J), radians (/s)."""
@@ -117,7 +172,7 @@ class ProMP:
     """
 
     def __init__(self, joint_names: Sequence[str], num_basis: int = DEFAULT_NUM_BASIS,
-                 width: float = DEFAULT_WIDTH, ridge: float = DEFAULT_RIDGE,
+                 width: float | None = None, ridge: float = DEFAULT_RIDGE,
                  mean_w=None, cov_w=None, obs_noise=None, num_demos: int = 0,
                  metadata: Mapping | None = None, _chol: np.ndarray | None = None):
         names = tuple(str(n) for n in joint_names)
@@ -126,6 +181,7 @@ class ProMP:
         if len(set(names)) != len(names):
             raise ValueError(f"joint names must be unique, got {list(names)}")
         self.joint_names = names
+        width = default_width(num_basis) if width is None else width
         self.basis = VonMisesBasis(int(num_basis), float(width))
         if not np.isfinite(ridge) or ridge < 0.0:
             raise ValueError(f"ridge must be a finite non-negative number, got {ridge!r}")
@@ -208,14 +264,15 @@ class ProMP:
     # ------------------------------------------------------------------ learning (Eq. 8-9)
     @classmethod
     def fit(cls, demos: Sequence[np.ndarray], joint_names: Sequence[str], phases=None,
-            num_basis: int = DEFAULT_NUM_BASIS, width: float = DEFAULT_WIDTH,
-            ridge: float = DEFAULT_RIDGE, cov_shrinkage: float = DEFAULT_COV_SHRINKAGE,
+            num_basis: int = DEFAULT_NUM_BASIS, width: float | None = None,
+            ridge: float = DEFAULT_RIDGE, cov_shrinkage: float | str = DEFAULT_COV_SHRINKAGE,
             min_variance: float = DEFAULT_MIN_VARIANCE, metadata: Mapping | None = None) -> "ProMP":
         """Learn from M demonstration cycles, each (T_m, J) positions in radians (T_m may differ).
 
         ``phases``: one (T_m,) array per demo; default the uniform z = arange(T_m) / T_m (first
         sample = heel strike, the closing heel strike not included; see :mod:`.cycles`).
-        ``cov_shrinkage`` in [0, 1] and ``min_variance`` > 0 regularise the covariance (module doc).
+        ``cov_shrinkage`` in [0, 1] or "auto" and ``min_variance`` > 0 regularise the covariance
+        (module doc); the intensity used is stored in ``metadata["cov_shrinkage"]``.
         """
         names = tuple(joint_names)
         demos = list(demos)
@@ -225,10 +282,12 @@ class ProMP:
             phases = list(phases)
             if len(phases) != len(demos):
                 raise ValueError(f"got {len(phases)} phase arrays for {len(demos)} demonstrations")
-        if not 0.0 <= cov_shrinkage <= 1.0:
-            raise ValueError(f"cov_shrinkage must be in [0, 1], got {cov_shrinkage!r}")
+        if not (cov_shrinkage == "auto" or (isinstance(cov_shrinkage, (int, float))
+                                            and 0.0 <= cov_shrinkage <= 1.0)):
+            raise ValueError(f"cov_shrinkage must be 'auto' or a number in [0, 1], got {cov_shrinkage!r}")
         if not np.isfinite(min_variance) or min_variance <= 0.0:
             raise ValueError(f"min_variance must be a positive number, got {min_variance!r}")
+        width = default_width(num_basis) if width is None else width
         basis = VonMisesBasis(int(num_basis), float(width))
         J, N = len(names), basis.num_basis
         weights = np.empty((len(demos), J * N))
@@ -255,6 +314,8 @@ class ProMP:
         mean = weights.mean(axis=0)
         centred = weights - mean
         sample_cov = centred.T @ centred / (M - 1) if M > 1 else np.zeros((J * N, J * N))
+        if cov_shrinkage == "auto":
+            cov_shrinkage = diagonal_shrinkage_intensity(weights)
         cov = (1.0 - cov_shrinkage) * sample_cov
         cov[np.diag_indices_from(cov)] = np.diag(sample_cov) + min_variance
         obs_noise = np.maximum(sq_residual / max(num_samples - M * N, 1), min_variance)
