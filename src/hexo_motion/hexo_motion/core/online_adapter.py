@@ -1,0 +1,256 @@
+"""Online adaptation of one leg's ProMP weights with PI^BB, one update per gait cycle (paper Fig. 1).
+
+At each heel strike of a leg the cycle that just ended (the wearer's MEASURED joint angles,
+heel strike to heel strike) becomes the desired trajectory q^d of one PI^BB update:
+
+    candidates  w_k = w + eps_k,  eps_k ~ N(0, Sigma),  k = 1..K          (Algorithm 1, line 2)
+    rollouts    q_k(z_t) = Phi(z_t)^T w_k  on E uniform phase steps        (line 3)
+    cost        S_k = sum_t sum_j (q_kj(z_t) - q^d_j(z_t))^2                (Eq. 13, summed, Eq. 12
+                                                                            without control cost)
+    update      w <- w + sum_k P_k eps_k                                   (Eq. 15-16)
+
+The reported trajectory cost is R = sqrt(mean_t r_t) per joint (Eq. 14) of the weights before and
+after the update on that cycle.
+
+Decisions (the paper is silent):
+
+* Exploration Sigma starts as the leg's block of the offline ProMP covariance, scaled by
+  `exploration_scale`. Why: that covariance is exactly how much gait varies between the training
+  wearers, so it explores the directions in which a new wearer is likely to differ, with the right
+  relative size for hip and knee; an isotropic Sigma would waste rollouts on shapes no human makes.
+  Reward-weighted covariance adaptation ("adapt") then focuses it; the floor keeps it alive.
+* `iterations_per_cycle` PI^BB updates may be run on one measured cycle (default 1, as in the
+  paper). The rollouts are evaluated against the recorded cycle, not executed, so more iterations
+  cost only computation; the convergence benchmark measures the trade-off.
+* Converged: the update's relative improvement (R_before - R_after) / R_before was below
+  `converged_improvement` for `converged_patience` consecutive updates (the weights already fit the
+  wearer's new cycles about as well as one update can make them).
+
+Bad cycles are refused with a reason and change nothing: NaN/inf samples, gaps between samples
+longer than `max_gap`, too few samples, or a duration outside [min_cycle, max_cycle].
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .basis import VonMisesBasis
+from .costs import trajectory_rmse
+from .cycles import phase_from_times, resample_cycle
+from .pibb import PIBB, PIBBConfig
+
+STATE_FORMAT = "hexo-pibb-adapter-state"
+STATE_VERSION = 1
+
+
+class AdapterStateError(ValueError):
+    """A persisted adapter state that cannot be trusted (names the file and the problem)."""
+
+
+class CycleRejected(ValueError):
+    """A finished cycle that must not drive an update (the message is the reason)."""
+
+
+@dataclass
+class AdapterConfig:
+    num_steps: int = 150                    # E phase steps per cycle
+    iterations_per_cycle: int = 1
+    exploration_scale: float = 1.0
+    min_cycle: float = 0.4                  # s
+    max_cycle: float = 3.0                  # s
+    max_gap: float = 0.05                   # s between consecutive samples
+    min_samples: int = 20
+    converged_improvement: float = 0.05
+    converged_patience: int = 2
+    pibb: PIBBConfig = field(default_factory=lambda: PIBBConfig(num_rollouts=50, exploration="adapt",
+                                                                adaptation_rate=0.5, covariance_floor=1e-6))
+
+    def __post_init__(self):
+        if isinstance(self.pibb, dict):
+            self.pibb = PIBBConfig(**self.pibb)
+        if self.num_steps < 2 or self.iterations_per_cycle < 1 or self.min_samples < 2:
+            raise ValueError("num_steps >= 2, iterations_per_cycle >= 1 and min_samples >= 2 are required")
+        if not 0 < self.min_cycle < self.max_cycle:
+            raise ValueError(f"need 0 < min_cycle < max_cycle, got {self.min_cycle}, {self.max_cycle}")
+        if not self.exploration_scale > 0:
+            raise ValueError("exploration_scale must be positive")
+
+
+@dataclass
+class AdaptationResult:
+    leg: str
+    update_index: int
+    cycle_index: int
+    cost_before: np.ndarray                 # per joint R (rad), weights before, on this cycle
+    cost_after: np.ndarray
+    weights: np.ndarray                     # new mean weights of the leg (J_leg * N,)
+    update_time: float                      # s of computation
+    converged: bool
+    num_rollouts: int
+    num_steps: int
+
+    @property
+    def total_before(self) -> float:
+        return float(np.sqrt(np.mean(self.cost_before ** 2)))
+
+    @property
+    def total_after(self) -> float:
+        return float(np.sqrt(np.mean(self.cost_after ** 2)))
+
+
+def validate_cycle(times, q, config: AdapterConfig, t_start: float, t_end: float) -> None:
+    """Raise CycleRejected with the reason when the cycle must not be used."""
+    times = np.asarray(times, dtype=float)
+    q = np.asarray(q, dtype=float)
+    duration = t_end - t_start
+    if times.size < config.min_samples:
+        raise CycleRejected(f"only {times.size} samples in the cycle (need {config.min_samples})")
+    if not (config.min_cycle <= duration <= config.max_cycle):
+        raise CycleRejected(f"cycle duration {duration:.3f} s outside [{config.min_cycle}, {config.max_cycle}] s")
+    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(times)):
+        raise CycleRejected("cycle contains NaN or infinite joint angles")
+    edges = np.concatenate([[t_start], times, [t_end]])
+    gap = float(np.max(np.diff(edges)))
+    if gap > config.max_gap:
+        raise CycleRejected(f"gap of {gap * 1000:.0f} ms in the joint data (max {config.max_gap * 1000:.0f} ms)")
+    if np.any(np.diff(times) <= 0):
+        raise CycleRejected("sample times are not strictly increasing")
+
+
+class LegAdapter:
+    """PI^BB on the weights of one leg's joints (stacked joint by joint, N per joint)."""
+
+    def __init__(self, leg: str, joint_names, basis: VonMisesBasis, mean, exploration_cov,
+                 config: AdapterConfig | None = None, rng=None):
+        self.leg = leg
+        self.joint_names = list(joint_names)
+        self.basis = basis
+        self.config = config or AdapterConfig()
+        cov = np.asarray(exploration_cov, dtype=float) * self.config.exploration_scale
+        self.optimizer = PIBB(mean, cov, self.config.pibb, rng=rng)
+        self.cycle_index = 0
+        self.history: list[dict] = []
+        self._phi = basis.values(np.arange(self.config.num_steps) / self.config.num_steps)   # (E, N)
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.optimizer.mean.copy()
+
+    @property
+    def updates(self) -> int:
+        return self.optimizer.updates
+
+    def trajectories(self, weights: np.ndarray) -> np.ndarray:
+        """(..., J, E) joint trajectories of weight vectors (..., J*N) on the E phase steps."""
+        w = np.asarray(weights).reshape(weights.shape[:-1] + (len(self.joint_names), self.basis.num_basis))
+        return w @ self._phi.T
+
+    def joint_costs(self, weights: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Per joint R (Eq. 14) of `weights` against `desired` (E, J)."""
+        return trajectory_rmse(self.trajectories(weights), desired.T, axis=-1)
+
+    def update_on_resampled(self, desired: np.ndarray, cycle_index: int | None = None) -> AdaptationResult:
+        """One (or `iterations_per_cycle`) PI^BB update against a cycle resampled to (E, J)."""
+        desired = np.asarray(desired, dtype=float)
+        E, J = self.config.num_steps, len(self.joint_names)
+        if desired.shape != (E, J):
+            raise CycleRejected(f"resampled cycle has shape {desired.shape}, expected ({E}, {J})")
+        start = time.perf_counter()
+        before = self.joint_costs(self.optimizer.mean, desired)
+        target = desired.T[None]                                  # (1, J, E)
+        for _ in range(self.config.iterations_per_cycle):
+            eps, candidates = self.optimizer.ask()
+            err = self.trajectories(candidates) - target          # (K, J, E)
+            self.optimizer.tell(np.einsum("kje,kje->k", err, err))
+        after = self.joint_costs(self.optimizer.mean, desired)
+        elapsed = time.perf_counter() - start
+        self.cycle_index = self.cycle_index + 1 if cycle_index is None else cycle_index
+        improvement = float((np.sqrt(np.mean(before ** 2)) - np.sqrt(np.mean(after ** 2)))
+                            / max(np.sqrt(np.mean(before ** 2)), 1e-12))
+        self.history.append({"cycle": self.cycle_index, "before": before.tolist(), "after": after.tolist(),
+                             "improvement": improvement})
+        recent = self.history[-self.config.converged_patience:]
+        converged = (len(recent) == self.config.converged_patience
+                     and all(h["improvement"] < self.config.converged_improvement for h in recent))
+        return AdaptationResult(self.leg, self.optimizer.updates, self.cycle_index, before, after,
+                                self.weights, elapsed, converged, self.config.pibb.num_rollouts, E)
+
+    def update_on_cycle(self, times, q, t_start: float, t_end: float, cycle_index: int | None = None) -> AdaptationResult:
+        """Validate, resample (heel strike at t_start, next at t_end) and update. Raises CycleRejected."""
+        validate_cycle(times, q, self.config, t_start, t_end)
+        z = phase_from_times(times, t_start, t_end)
+        return self.update_on_resampled(resample_cycle(q, self.config.num_steps, phase=z), cycle_index)
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict:
+        return {"leg": self.leg, "joint_names": self.joint_names, "num_basis": self.basis.num_basis,
+                "width": self.basis.width, "cycle_index": self.cycle_index,
+                "optimizer": self.optimizer.state_dict(include_rng=True), "history": self.history[-50:]}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("joint_names") != self.joint_names or state.get("num_basis") != self.basis.num_basis:
+            raise AdapterStateError(f"state of leg {state.get('leg')!r} is for joints {state.get('joint_names')} "
+                                    f"x {state.get('num_basis')} basis, this adapter has {self.joint_names} "
+                                    f"x {self.basis.num_basis}")
+        try:
+            opt = PIBB.from_state_dict(state["optimizer"])
+        except (ValueError, TypeError, KeyError) as err:
+            raise AdapterStateError(f"optimizer state of leg {self.leg}: {err}") from None
+        if opt.dim != self.optimizer.dim:
+            raise AdapterStateError(f"optimizer state of leg {self.leg} has {opt.dim} weights, expected {self.optimizer.dim}")
+        self.optimizer = opt
+        self.cycle_index = int(state.get("cycle_index", 0))
+        self.history = list(state.get("history", []))
+
+
+def save_adapter_state(path: str, adapters: dict[str, LegAdapter], extra: dict | None = None) -> None:
+    """Write every leg's state atomically (temp file in the same folder, fsync, rename)."""
+    doc = {"format": STATE_FORMAT, "version": STATE_VERSION, "saved_at": time.time(),
+           "legs": {leg: a.state_dict() for leg, a in adapters.items()}, "extra": extra or {}}
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".adapter-state-", dir=folder)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(doc, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_adapter_state(path: str, adapters: dict[str, LegAdapter]) -> dict:
+    """Restore every leg from `path`; a corrupt or mismatching file raises AdapterStateError."""
+    try:
+        with open(path) as fh:
+            doc = json.load(fh)
+    except json.JSONDecodeError as err:
+        raise AdapterStateError(f"{path}: not valid JSON ({err}); refusing to reset the adaptation silently") from None
+    if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT:
+        raise AdapterStateError(f"{path}: not a {STATE_FORMAT} file")
+    if doc.get("version") != STATE_VERSION:
+        raise AdapterStateError(f"{path}: state version {doc.get('version')!r}, this build reads {STATE_VERSION}")
+    legs = doc.get("legs", {})
+    missing = sorted(set(adapters) - set(legs))
+    if missing:
+        raise AdapterStateError(f"{path}: no state for legs {missing}")
+    for leg, adapter in adapters.items():
+        try:
+            adapter.load_state_dict(legs[leg])
+        except AdapterStateError as err:
+            raise AdapterStateError(f"{path}: {err}") from None
+        if not np.all(np.isfinite(adapter.optimizer.mean)):
+            raise AdapterStateError(f"{path}: leg {leg} weights are not finite")
+    return doc.get("extra", {})
+
+
+def asdict_config(config: AdapterConfig) -> dict:
+    return asdict(config)

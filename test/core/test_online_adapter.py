@@ -1,0 +1,98 @@
+"""Online PI^BB adaptation of one leg: convergence on a shifted wearer, refusals, persistence."""
+import json
+
+import numpy as np
+import pytest
+
+from hexo_motion.core.basis import VonMisesBasis
+from hexo_motion.core.online_adapter import (AdapterConfig, AdapterStateError, CycleRejected, LegAdapter,
+                                             load_adapter_state, save_adapter_state)
+from hexo_motion.core.promp import fit_weights
+
+N, E = 10, 150
+Z = np.arange(E) / E
+HIP = 0.2 + 0.3 * np.cos(2 * np.pi * Z) + 0.05 * np.sin(4 * np.pi * Z)
+KNEE = 0.6 - 0.5 * np.cos(2 * np.pi * (Z - 0.1))
+BASIS = VonMisesBasis(N, 0.25)
+
+
+def _adapter(seed=0, **cfg):
+    start = fit_weights(Z, np.column_stack([0.7 * HIP + 0.05, 0.8 * KNEE]), BASIS)   # another wearer
+    return LegAdapter("left", ["left_hip", "left_knee"], BASIS, start, 0.01 * np.eye(2 * N),
+                      AdapterConfig(**cfg), rng=seed)
+
+
+def _wearer_cycle(c, noise=0.01):
+    return np.column_stack([HIP, KNEE]) + noise * np.random.default_rng(1000 + c).standard_normal((E, 2))
+
+
+def test_costs_are_eq14_of_the_weights_on_the_cycle():
+    a = _adapter()
+    desired = _wearer_cycle(0)
+    q = np.stack([a.weights[:N] @ BASIS.values(Z).T, a.weights[N:] @ BASIS.values(Z).T], axis=1)
+    expected = np.sqrt(np.mean((q - desired) ** 2, axis=0))
+    np.testing.assert_allclose(a.update_on_resampled(desired).cost_before, expected, rtol=1e-12)
+
+
+def test_adaptation_halves_the_error_within_five_cycles_and_stays_there():
+    a = _adapter(seed=4)
+    totals = [a.update_on_resampled(_wearer_cycle(c)).total_before for c in range(12)]
+    assert totals[5] <= 0.5 * totals[0]
+    assert max(totals[5:]) <= 0.5 * totals[0]
+    # ... and gets near the noise floor (0.01 rad of white noise on each sample).
+    assert totals[-1] < 0.03
+
+
+def test_cycle_from_timestamps_is_resampled_and_checked():
+    a = _adapter()
+    t = np.linspace(0.0, 1.1, 551)[:-1]                       # 500 Hz, heel strikes at 0 and 1.1 s
+    zt = t / 1.1
+    q = np.column_stack([np.interp(zt, Z, HIP, period=1), np.interp(zt, Z, KNEE, period=1)])
+    res = a.update_on_cycle(t, q, 0.0, 1.1, cycle_index=7)
+    assert res.cycle_index == 7 and res.num_steps == E
+    bad = q.copy()
+    bad[100, 1] = np.nan
+    with pytest.raises(CycleRejected, match="NaN"):
+        a.update_on_cycle(t, bad, 0.0, 1.1)
+    keep = np.r_[0:200, 260:550]                             # 120 ms of missing data
+    with pytest.raises(CycleRejected, match="gap of 1[12]\\d ms"):
+        a.update_on_cycle(t[keep], q[keep], 0.0, 1.1)
+    with pytest.raises(CycleRejected, match="duration 5.000 s"):
+        a.update_on_cycle(np.linspace(0, 5, 2500, endpoint=False), np.zeros((2500, 2)), 0.0, 5.0)
+    assert a.updates == 1                                    # refused cycles changed nothing
+
+
+def test_state_round_trip_resumes_exactly(tmp_path):
+    a = _adapter(seed=2)
+    for c in range(3):
+        a.update_on_resampled(_wearer_cycle(c))
+    path = tmp_path / "state.json"
+    save_adapter_state(str(path), {"left": a})
+    b = _adapter(seed=99)
+    load_adapter_state(str(path), {"left": b})
+    np.testing.assert_array_equal(a.weights, b.weights)
+    assert b.updates == 3 and b.cycle_index == a.cycle_index
+    # Same RNG state too: the next update is bit-identical.
+    ra, rb = a.update_on_resampled(_wearer_cycle(3)), b.update_on_resampled(_wearer_cycle(3))
+    np.testing.assert_array_equal(ra.weights, rb.weights)
+
+
+def test_corrupt_state_is_refused_not_reset(tmp_path):
+    a = _adapter()
+    path = tmp_path / "state.json"
+    path.write_text('{"format": "hexo-pibb-adapter-state", "version": 1, "legs": {"left": ')
+    with pytest.raises(AdapterStateError, match="not valid JSON"):
+        load_adapter_state(str(path), {"left": a})
+    save_adapter_state(str(path), {"left": a})
+    doc = json.loads(path.read_text())
+    doc["legs"]["left"]["optimizer"]["mean"] = [0.0] * 3
+    path.write_text(json.dumps(doc))
+    with pytest.raises(AdapterStateError, match="3 weights, expected 20|mean"):
+        load_adapter_state(str(path), {"left": a})
+    doc["version"] = 99
+    path.write_text(json.dumps(doc))
+    with pytest.raises(AdapterStateError, match="version 99"):
+        load_adapter_state(str(path), {"left": a})
+    with pytest.raises(AdapterStateError, match="no state for legs \\['right'\\]"):
+        save_adapter_state(str(path), {"left": a})
+        load_adapter_state(str(path), {"left": a, "right": _adapter()})
