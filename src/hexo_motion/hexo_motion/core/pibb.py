@@ -22,15 +22,19 @@ Exploration (Sigma) rules:
   * "fixed"     Sigma unchanged.
   * "decay"     Sigma <- d^2 Sigma  (d = `decay`), the Stulp & Sigaud schedule.
   * "adapt"     reward-weighted covariance adaptation: Sigma_hat = sum_k P_k eps_k eps_k^T (eps measured
-                from the OLD mean, as in PI^BB/CMA), blended Sigma <- (1 - a) Sigma + a Sigma_hat with
-                learning rate a = `adaptation_rate`, then a floor: every eigenvalue of the result must be
-                >= `covariance_floor`. The floor is checked with one Cholesky factorisation of
-                Sigma - floor*I (cheap); only when that fails is the spectrum lifted, either by adding
-                floor*I ("shift", default: O(D^3/3) like the Cholesky, over-inflates the large
-                eigenvalues by the floor, negligible) or by clipping eigenvalues ("clip": exact, but an
-                eigendecomposition costs ~10x a Cholesky). Without a floor Sigma shrinks geometrically
-                once the costs flatten and the search freezes - on an exoskeleton the wearer changes,
-                so exploration must never die completely.
+                from the OLD mean, as in PI^BB/CMA), floored and blended with learning rate
+                a = `adaptation_rate`:
+
+                    Sigma <- (1 - a) Sigma + a (Sigma_hat + floor I)
+
+                Sigma_hat is positive SEMI-definite (rank <= K), so by induction every eigenvalue of
+                Sigma stays >= floor = `covariance_floor` whenever the initial Sigma satisfies it
+                (checked at construction) - an exact floor for the cost of D additions, no
+                eigendecomposition per update (which would cost ~10x the whole rest of the update).
+                When the costs flatten, Sigma tends to floor*I rather than to zero: on an exoskeleton
+                the wearer keeps changing, so exploration must never die completely. The floor is a
+                variance in the parameter units (rad^2 for ProMP weights); set it to the smallest
+                exploration worth keeping.
 
 Speed: the Cholesky factor of Sigma is cached (recomputed only when Sigma changes; under "decay" it
 is just scaled by d), perturbations are one standard-normal draw into a preallocated (K, D) buffer
@@ -45,7 +49,6 @@ import numpy as np
 
 WEIGHTINGS = ("eliteness", "softmax")
 EXPLORATIONS = ("fixed", "decay", "adapt")
-FLOOR_METHODS = ("shift", "clip")
 
 
 # --------------------------------------------------------------------------- cost -> probability
@@ -101,8 +104,7 @@ class PIBBConfig:
     exploration: str = "fixed"
     decay: float = 0.9
     adaptation_rate: float = 0.5
-    covariance_floor: float = 1e-10
-    floor_method: str = "shift"
+    covariance_floor: float = 1e-8
 
     def __post_init__(self):
         if int(self.num_rollouts) != self.num_rollouts or self.num_rollouts < 2:
@@ -112,8 +114,6 @@ class PIBBConfig:
             raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
         if self.exploration not in EXPLORATIONS:
             raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {self.exploration!r}")
-        if self.floor_method not in FLOOR_METHODS:
-            raise ValueError(f"floor_method must be one of {FLOOR_METHODS}, got {self.floor_method!r}")
         if not 0.0 < self.decay <= 1.0:
             raise ValueError(f"decay d must be in (0, 1], got {self.decay!r}")
         if not 0.0 < self.adaptation_rate <= 1.0:
@@ -147,25 +147,6 @@ def _check_covariance(covariance, dim: int) -> np.ndarray:
     return c
 
 
-def apply_covariance_floor(cov: np.ndarray, floor: float, method: str = "shift") -> np.ndarray:
-    """Return cov with every eigenvalue >= floor (cheap Cholesky check first; see module doc)."""
-    dim = cov.shape[0]
-    try:
-        np.linalg.cholesky(cov - floor * np.eye(dim))
-        return cov
-    except np.linalg.LinAlgError:
-        pass
-    if method == "shift":
-        out = cov + floor * np.eye(dim)
-        try:  # numerical safety: an indefinite blend (only possible through round-off) gets clipped
-            np.linalg.cholesky(out)
-            return out
-        except np.linalg.LinAlgError:
-            method = "clip"
-    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    return (vecs * np.maximum(vals, floor)) @ vecs.T
-
-
 # --------------------------------------------------------------------------- the update, pure
 def pibb_update(mean, covariance, eps, costs, config: PIBBConfig | None = None):
     """One PI^BB update as a pure function: (new_mean, new_covariance, probabilities).
@@ -186,9 +167,8 @@ def pibb_update(mean, covariance, eps, costs, config: PIBBConfig | None = None):
     if cfg.exploration == "decay":
         cov = (cfg.decay ** 2) * cov
     elif cfg.exploration == "adapt":
-        sigma_hat = (eps.T * p) @ eps
         a = cfg.adaptation_rate
-        cov = apply_covariance_floor((1.0 - a) * cov + a * sigma_hat, cfg.covariance_floor, cfg.floor_method)
+        cov = (1.0 - a) * cov + a * ((eps.T * p) @ eps + cfg.covariance_floor * np.eye(mean.shape[-1]))
     return new_mean, cov, p
 
 
@@ -225,7 +205,13 @@ class PIBB:
         self._z = np.empty((k, self.dim))
         self._eps = np.empty((k, self.dim))
         self._cand = np.empty((k, self.dim))
-        self._chol_t = np.linalg.cholesky(self.covariance).T.copy()
+        self._weighted = np.empty((k, self.dim))
+        self._chol_t = np.linalg.cholesky(self.covariance).T
+        if self.config.exploration == "adapt":
+            lam_min = float(np.linalg.eigvalsh(self.covariance)[0])
+            if lam_min < self.config.covariance_floor:
+                raise ValueError(f"initial covariance has an eigenvalue {lam_min:.3g} below covariance_floor "
+                                 f"{self.config.covariance_floor:.3g}; raise it or lower the floor")
         self._asked = False
 
     # -- ask/tell
@@ -253,21 +239,15 @@ class PIBB:
             self._chol_t *= cfg.decay
         elif cfg.exploration == "adapt":
             a = cfg.adaptation_rate
-            blend = (eps.T * (a * p)) @ eps
-            blend += (1.0 - a) * self.covariance
-            self._set_covariance_floored(blend)
+            np.multiply(eps, (a * p)[:, None], out=self._weighted)
+            cov = self._weighted.T @ eps                    # a * Sigma_hat
+            cov += (1.0 - a) * self.covariance
+            cov.flat[:: self.dim + 1] += a * cfg.covariance_floor
+            self.covariance = cov
+            self._chol_t = np.linalg.cholesky(cov).T
         self.updates += 1
         self._asked = False
         return PIBBResult(p, delta, float(np.min(costs)), self.updates)
-
-    def _set_covariance_floored(self, cov: np.ndarray) -> None:
-        floor = self.config.covariance_floor
-        try:  # the common case: already above the floor -> one Cholesky check + the factor we need
-            np.linalg.cholesky(cov - floor * np.eye(self.dim))
-        except np.linalg.LinAlgError:
-            cov = apply_covariance_floor(cov, floor, self.config.floor_method)
-        self.covariance = cov
-        self._chol_t = np.linalg.cholesky(cov).T.copy()
 
     # -- persistence
     def state_dict(self, include_rng: bool = False) -> dict:

@@ -160,6 +160,23 @@ class TrackingTask:
             step += self.control_weight * control_cost(theta, eps, basis_values, self.control_matrix, per_step=True)
         return step
 
+    def total_costs(self, trajectories) -> np.ndarray:
+        """(K,): S_k = sum over joints and steps of r_t (Eq. 12 without control cost), the PI^BB hot
+        path. Expanded as |q|^2 - 2 q.q^d + |q^d|^2 (two passes, no (K, J*E) temporary: ~2x faster
+        than forming q - q^d); the round-off is ~1e-16 |q|^2, far below any cost difference that
+        matters (tested against the direct form)."""
+        q = np.asarray(trajectories)
+        if q.ndim != 3 or q.shape[1:] != self.target.shape:
+            raise ValueError(f"trajectories must be (K, {self.target.shape[0]}, {self.target.shape[1]}), got {q.shape}")
+        if getattr(self, "_target_flat", None) is None:
+            self._target_flat = self.target.reshape(-1).copy()
+            self._target_sq = float(self._target_flat @ self._target_flat)
+        qf = q.reshape(q.shape[0], -1)
+        s = np.einsum("ij,ij->i", qf, qf)
+        s -= 2.0 * (qf @ self._target_flat)
+        s += self._target_sq
+        return np.maximum(s, 0.0, out=s)
+
     def rmse(self, trajectory) -> np.ndarray:
         """Eq. 14 R, pooled over joints and time: (J, E) -> scalar, (K, J, E) -> (K,)."""
         d = immediate_cost(trajectory, self.target)
@@ -179,9 +196,11 @@ def run_adaptation(policy, task: TrackingTask, optimizer, num_updates: int, reco
         traj = policy.rollouts(cand)
         if use_control:
             step = task.step_costs(traj, optimizer.mean, eps, policy.basis_values)
+            optimizer.tell(step if needs_steps else step.sum(axis=1))
+        elif needs_steps:
+            optimizer.tell(task.step_costs(traj))
         else:
-            step = task.step_costs(traj)
-        optimizer.tell(step if needs_steps else step.sum(axis=1))
+            optimizer.tell(task.total_costs(traj))
         rmse[u + 1] = task.rmse(policy.trajectory(optimizer.mean))
         if record_means:
             means.append(optimizer.mean.copy())
