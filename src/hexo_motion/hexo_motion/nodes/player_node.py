@@ -1,0 +1,191 @@
+"""`ros2 run hexo_motion bag_player BAG`: replay a rosbag2 MCAP bag on its topics, original timing.
+
+Plays bags from our recorder and from real ``ros2 bag record -s mcap``: every message is
+published (as its recorded CDR bytes, no re-serialization) when ``(log_time - start) / rate`` has
+elapsed on the wall clock since playback began; ``--start-offset`` skips the first seconds,
+``--loop`` repeats. ``/clock`` (rosgraph_msgs/Clock) carries the bag time at ``--clock-rate`` Hz
+so nodes run with ``use_sim_time:=true`` follow the replay at any rate.
+
+Each topic is offered with the QoS its recorded publishers offered (``offered_qos_profiles``,
+rosbag2's adapt_offer_to_recorded_offers rule). A topic whose message type is not installed is
+skipped with a warning. A truncated or corrupt file is played up to the last readable message,
+then the player reports the file and byte offset where it broke and exits with status 2;
+an unreadable bag (missing, not MCAP) exits with status 1 before publishing anything.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from ..bag import qos as bag_qos
+from ..bag.reader import BagReadError, BagReader, message_class
+
+EXIT_OK, EXIT_UNREADABLE, EXIT_BROKEN = 0, 1, 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bag_player", description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", help="bag folder (metadata.yaml + *.mcap) or a single .mcap file")
+    p.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    p.add_argument("-l", "--loop", action="store_true", help="repeat until interrupted")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="SECONDS",
+                   help="start this many seconds after the bag's first message")
+    p.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="play only these topics")
+    p.add_argument("-e", "--regex", default="", help="play only topics fully matching this regex")
+    p.add_argument("-x", "--exclude", default="", help="skip topics fully matching this regex")
+    p.add_argument("--clock-rate", type=float, default=100.0, metavar="HZ",
+                   help="/clock publication rate in wall Hz (0 disables; default 100)")
+    p.add_argument("--delay", type=float, default=0.0, metavar="SECONDS",
+                   help="wait after creating publishers (lets subscribers match)")
+    p.add_argument("--qos-depth", type=int, default=10, help="minimum keep_last depth offered")
+    p.add_argument("--node-name", default="hexo_bag_player")
+    return p
+
+
+class BagPlayer(Node):
+    """Publishers for the selected topics of one bag, and the timed playback loop."""
+
+    def __init__(self, reader: BagReader, args):
+        super().__init__(args.node_name)
+        self.reader = reader
+        self.args = args
+        self.stop = threading.Event()
+        self.publishers_by_topic = {}
+        self.published: dict[str, int] = {}
+        self.skipped_types: dict[str, str] = {}
+        wanted = set(args.topics)
+        regex = re.compile(args.regex) if args.regex else None
+        exclude = re.compile(args.exclude) if args.exclude else None
+        log = self.get_logger()
+        for name, info in sorted(reader.topics().items()):
+            if wanted or regex:
+                if name not in wanted and not (regex and regex.fullmatch(name)):
+                    continue
+            if exclude and exclude.fullmatch(name):
+                continue
+            cls = message_class(info.type_name) if info.type_name else None
+            if cls is None:
+                self.skipped_types[name] = info.type_name or "<no schema>"
+                log.warning(f"skipping {name}: message type {info.type_name or '<none>'} is not "
+                            "installed here (its messages are not played)")
+                continue
+            qos = bag_qos.publisher_qos_for_recorded(info.offered_qos_profiles, depth=args.qos_depth)
+            self.publishers_by_topic[name] = self.create_publisher(cls, name, qos)
+            self.published[name] = 0
+        self.clock_pub = None
+        if args.clock_rate > 0:
+            from rosgraph_msgs.msg import Clock
+
+            self._clock_msg = Clock()
+            self.clock_pub = self.create_publisher(
+                Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def publish_clock(self, bag_time_ns: int):
+        msg = self._clock_msg
+        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_time_ns), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def _sleep_until(self, wall_target: float, wall_start: float, bag_start: int, state: dict):
+        """Sleep to ``wall_target`` (monotonic s), publishing /clock on its period meanwhile."""
+        rate = self.args.rate
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if self.clock_pub is not None and now >= state["next_clock"]:
+                self.publish_clock(bag_start + int((now - wall_start) * rate * 1e9))
+                state["next_clock"] = now + 1.0 / self.args.clock_rate
+            remaining = wall_target - now
+            if remaining <= 0:
+                return
+            wait = remaining
+            if self.clock_pub is not None:
+                wait = min(wait, max(state["next_clock"] - now, 0.0))
+            time.sleep(min(wait, 0.05))
+
+    def play_once(self) -> tuple[int, float]:
+        """One pass over the bag; returns (messages published, wall seconds)."""
+        args = self.args
+        rate = args.rate
+        topics = list(self.publishers_by_topic)
+        if not topics:
+            return 0, 0.0
+        bag_start = None
+        wall_start = 0.0
+        state = {"next_clock": 0.0}
+        count = 0
+        for message in self.reader.messages(topics=topics):
+            if self.stop.is_set():
+                break
+            if bag_start is None:
+                first = message.log_time
+                bag_start = first + int(round(args.start_offset * 1e9))
+                wall_start = time.monotonic()
+            if message.log_time < bag_start:
+                continue
+            target = wall_start + (message.log_time - bag_start) / 1e9 / rate
+            self._sleep_until(target, wall_start, bag_start, state)
+            if self.stop.is_set():
+                break
+            self.publishers_by_topic[message.topic].publish(message.data)
+            self.published[message.topic] += 1
+            count += 1
+        return count, time.monotonic() - wall_start if bag_start is not None else 0.0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.rate <= 0:
+        print(f"[bag_player] ERROR: --rate must be > 0, got {args.rate}", file=sys.stderr)
+        return EXIT_UNREADABLE
+    try:
+        reader = BagReader(args.bag)
+        topics = reader.topics()
+    except BagReadError as exc:
+        print(f"[bag_player] ERROR: cannot read bag: {exc}", file=sys.stderr, flush=True)
+        return EXIT_UNREADABLE
+    if not topics:
+        print(f"[bag_player] ERROR: cannot read bag {args.bag}: no readable topic "
+              "(file corrupt or empty)", file=sys.stderr, flush=True)
+        return EXIT_UNREADABLE
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    player = BagPlayer(reader, args)
+    previous = {s: signal.signal(s, lambda *_: player.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = EXIT_OK
+    try:
+        if args.delay > 0:
+            time.sleep(args.delay)
+        print(f"[bag_player] playing {args.bag} at rate {args.rate}: "
+              f"{', '.join(player.publishers_by_topic) or 'no playable topic'}", flush=True)
+        while True:
+            try:
+                count, wall = player.play_once()
+            except BagReadError as exc:
+                print(f"[bag_player] ERROR: bag broken: {exc}. Played the readable part: "
+                      f"{player.published}", file=sys.stderr, flush=True)
+                code = EXIT_BROKEN
+                break
+            print(f"[bag_player] pass done: {count} messages in {wall:.3f} s wall", flush=True)
+            if not args.loop or player.stop.is_set() or count == 0:
+                break
+        if player.skipped_types:
+            print(f"[bag_player] WARNING: skipped topics with unknown types: {player.skipped_types}",
+                  file=sys.stderr, flush=True)
+        print(f"[bag_player] published per topic: {player.published}", flush=True)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        player.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""`ros2 run hexo_motion recorder`: record the graph's topics to a rosbag2 MCAP bag.
+
+Like ``ros2 bag record -s mcap``: all topics by default (hidden ones only on request), or a list
+(``--topics``) and/or a regular expression (``--regex``), minus ``--exclude`` (regex) and
+``--exclude-topics``. Topics are discovered every ``--polling-interval`` ms, so nodes started
+later are recorded from their first discovered message.
+
+Subscriptions are generic (``raw=True``: the CDR bytes go to the bag without deserializing);
+their QoS is chosen from the publishers' offered QoS the way rosbag2 does (reliable only if every
+publisher is reliable, transient_local only if every one is), and the offered profiles are stored
+as ``offered_qos_profiles`` so the player can offer them again. The DDS callback only appends to
+a queue; a writer thread serializes chunks and compresses, so a slow chunk does not stall intake
+(the subscription queue depth, ``--qos-depth``, absorbs the rest).
+
+SIGINT and SIGTERM both stop discovery, drain what DDS already delivered, write the final
+rosbag2 metadata record, the MCAP summary and ``metadata.yaml``, and exit 0.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime
+import re
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from ..bag import qos as bag_qos
+from ..bag.reader import message_class
+from ..bag.writer import DEFAULT_CHUNK_SIZE, Rosbag2McapWriter
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="recorder", description=__doc__.split("\n\n")[0])
+    p.add_argument("-o", "--output", help="bag folder to create (default rosbag2_<date-time>)")
+    p.add_argument("-a", "--all", action="store_true", help="record all topics (default when no "
+                   "--topics/--regex is given)")
+    p.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="topics to record")
+    p.add_argument("-e", "--regex", default="", help="also record topics fully matching this regex")
+    p.add_argument("-x", "--exclude", default="", help="skip topics fully matching this regex")
+    p.add_argument("--exclude-topics", nargs="+", default=[], metavar="TOPIC")
+    p.add_argument("--include-hidden-topics", action="store_true")
+    p.add_argument("-p", "--polling-interval", type=int, default=100, metavar="MS",
+                   help="topic discovery period in ms (default 100)")
+    p.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
+                   help="split when a file reaches this size (0 = never)")
+    p.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="SECONDS",
+                   help="split when a file spans more than this (0 = never)")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd)")
+    p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, metavar="BYTES")
+    p.add_argument("--qos-depth", type=int, default=1000,
+                   help="keep_last depth of the recording subscriptions (default 1000)")
+    p.add_argument("--use-sim-time", action="store_true", help="stamp messages with /clock time")
+    p.add_argument("--node-name", default="hexo_recorder")
+    return p
+
+
+def _hidden(topic: str) -> bool:
+    return any(part.startswith("_") for part in topic.split("/"))
+
+
+def type_hash_string(endpoint) -> str:
+    """'RIHS01_<hex>' from a TopicEndpointInfo, '' when the RMW gave none."""
+    th = getattr(endpoint, "topic_type_hash", None)
+    if th is None or getattr(th, "version", -1) <= 0:
+        return ""
+    return f"RIHS{th.version:02d}_{bytes(th.value).hex()}"
+
+
+class TopicSelector:
+    """rosbag2's include/exclude rule: (list or regex, or all) and not (exclude list or regex)."""
+
+    def __init__(self, topics=(), regex="", exclude="", exclude_topics=(), include_hidden=False,
+                 own_topics=()):
+        self.topics = set(topics)
+        self.regex = re.compile(regex) if regex else None
+        self.exclude = re.compile(exclude) if exclude else None
+        self.exclude_topics = set(exclude_topics)
+        self.include_hidden = include_hidden
+        self.all = not self.topics and self.regex is None
+
+    def __call__(self, topic: str) -> bool:
+        if topic in self.exclude_topics or (self.exclude and self.exclude.fullmatch(topic)):
+            return False
+        if topic in self.topics:
+            return True
+        if self.regex is not None and self.regex.fullmatch(topic):
+            return True
+        return self.all and (self.include_hidden or not _hidden(topic))
+
+
+class RecorderNode(Node):
+    """Discovers topics, subscribes raw, hands bytes to a writer thread."""
+
+    def __init__(self, writer: Rosbag2McapWriter, selector: TopicSelector, *, polling_ms=100,
+                 qos_depth=1000, node_name="hexo_recorder", use_sim_time=False):
+        super().__init__(node_name)
+        if use_sim_time:
+            self.set_parameters([Parameter("use_sim_time", value=True)])
+        self.writer = writer
+        self.selector = selector
+        self.qos_depth = qos_depth
+        self.queue: collections.deque = collections.deque()
+        self.received = 0
+        self.subscribed: dict[str, object] = {}
+        self.skipped: set[str] = set()
+        self.write_error: BaseException | None = None
+        self._stop_writer = threading.Event()
+        self._thread = threading.Thread(target=self._drain_loop, name="bag-writer", daemon=True)
+        self._thread.start()
+        self.discover()
+        self.create_timer(max(polling_ms, 10) / 1000.0, self.discover)
+
+    # -- discovery --------------------------------------------------------------------------------
+
+    def discover(self):
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subscribed or topic in self.skipped or not self.selector(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(f"not recording {topic}: it has several types {types}")
+                self.skipped.add(topic)
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # no publisher yet (a subscriber-only topic): look again next poll
+            self._subscribe(topic, types[0], publishers)
+
+    def _subscribe(self, topic, type_name, publishers):
+        cls = message_class(type_name)
+        if cls is None:
+            self.get_logger().warning(f"not recording {topic}: type {type_name} is not installed here")
+            self.skipped.add(topic)
+            return
+        offers = [bag_qos.dict_from_rclpy(p.qos_profile) for p in publishers]
+        hashes = {type_hash_string(p) for p in publishers} - {""}
+        try:
+            self.writer.add_topic(topic, type_name, offered_qos=offers,
+                                  type_hash=hashes.pop() if len(hashes) == 1 else None)
+        except Exception as exc:  # e.g. definition not found: say so, keep recording the rest
+            self.get_logger().error(f"not recording {topic}: {exc}")
+            self.skipped.add(topic)
+            return
+        qos = bag_qos.subscription_qos_for_offers(offers, depth=self.qos_depth)
+        clock = self.get_clock()
+        queue = self.queue
+
+        def on_message(data, info, topic=topic):
+            queue.append((topic, data, clock.now().nanoseconds,
+                          info.get("source_timestamp", 0), info.get("publication_sequence_number", 0)))
+
+        self.subscribed[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        self.get_logger().info(f"recording {topic} [{type_name}] "
+                               f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})")
+
+    # -- writing ----------------------------------------------------------------------------------
+
+    def _drain_loop(self):
+        queue, writer = self.queue, self.writer
+        while True:
+            try:
+                topic, data, log_time, pub_time, seq = queue.popleft()
+            except IndexError:
+                if self._stop_writer.is_set():
+                    return
+                time.sleep(0.002)
+                continue
+            try:
+                writer.write(topic, data, log_time, pub_time or log_time, seq)
+                self.received += 1
+            except BaseException as exc:  # disk full etc.: remember and stop writing
+                self.write_error = exc
+                return
+
+    def stop_subscriptions(self):
+        for sub in self.subscribed.values():
+            self.destroy_subscription(sub)
+
+    def finish_writing(self, timeout: float = 30.0):
+        self._stop_writer.set()
+        self._thread.join(timeout)
+
+
+def default_bag_name() -> str:
+    return datetime.datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    signals = []
+
+    def on_signal(signum, _frame):
+        signals.append(signal.Signals(signum).name)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    output = args.output or default_bag_name()
+    writer = Rosbag2McapWriter(output, compression=args.compression, chunk_size=args.chunk_size,
+                               max_bag_size=args.max_bag_size, max_bag_duration=args.max_bag_duration)
+    selector = TopicSelector(args.topics, args.regex, args.exclude, args.exclude_topics,
+                             args.include_hidden_topics)
+    node = RecorderNode(writer, selector, polling_ms=args.polling_interval, qos_depth=args.qos_depth,
+                        node_name=args.node_name, use_sim_time=args.use_sim_time)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    log = node.get_logger()
+    log.info(f"recording to {output} (compression {args.compression}); SIGINT/SIGTERM to stop")
+    print(f"[recorder] ready: writing {output}", flush=True)
+    code = 0
+    try:
+        while not stop.is_set() and node.write_error is None:
+            executor.spin_once(timeout_sec=0.05)
+        # Drain what DDS already delivered: take until the queues stay empty for a moment.
+        deadline = time.monotonic() + 2.0
+        idle_since = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - idle_since < 0.2:
+            before = len(node.queue) + node.received
+            executor.spin_once(timeout_sec=0.02)
+            if len(node.queue) + node.received != before:
+                idle_since = time.monotonic()
+    finally:
+        node.stop_subscriptions()
+        node.finish_writing()
+        if node.write_error is not None:
+            print(f"[recorder] ERROR writing the bag: {node.write_error}", file=sys.stderr, flush=True)
+            code = 1
+        writer.close()
+        counts = writer.topic_message_counts()
+        print(f"[recorder] {'/'.join(signals) or 'stopped'}: bag {output} closed, "
+              f"{writer.message_count} messages in {len(writer.files)} file(s): {counts}", flush=True)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
