@@ -120,6 +120,7 @@ class FrameSpec:
     length: int
     cycle_time_s: float | None  # GenMsgCycleTime, None for frames without one
     senders: tuple[str, ...]
+    send_type: str  # GenMsgSendType: "Cyclic" frames are expected every cycle, others only while active
     message: object  # cantools Message
     ranges: tuple[tuple[str, float, float], ...]  # (signal, lo, hi) with half-LSB tolerance
     has_counter: bool
@@ -167,7 +168,7 @@ class Protocol:
                 crc_byte = s.start // 8
         cycle = msg.cycle_time / 1000.0 if msg.cycle_time else None
         return FrameSpec(name=msg.name, frame_id=msg.frame_id, length=msg.length, cycle_time_s=cycle,
-                         senders=tuple(msg.senders), message=msg, ranges=tuple(ranges),
+                         senders=tuple(msg.senders), send_type=str(msg.send_type or "Cyclic"), message=msg, ranges=tuple(ranges),
                          has_counter=any(s.name == self.mapping.counter_signal for s in msg.signals),
                          crc_byte=crc_byte)
 
