@@ -26,6 +26,11 @@ setup(
     entry_points={
         "console_scripts": [
         "hexo-bench = hexo_motion.bench.cli:main",
+        "promp_generator = hexo_motion.nodes.promp_generator_node:main",
+        "pibb_adapter = hexo_motion.nodes.pibb_adapter_node:main",
+        "recorder = hexo_motion.nodes.recorder_node:main",
+        "bag_player = hexo_motion.nodes.player_node:main",
+        "hexo-bag-bench = hexo_motion.bag.bench:main",
         ],
     },
 )

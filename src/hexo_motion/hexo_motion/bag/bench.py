@@ -1,0 +1,203 @@
+"""`hexo-bag-bench`: recorder throughput with zero loss, and raw writer throughput (printed figures).
+
+1. Writer alone (no DDS): messages/s of ``Rosbag2McapWriter.write`` for a 4-joint JointState
+   with zstd, lz4 and no compression.
+2. The demo's traffic through DDS into the ``recorder`` console script (a separate process, as
+   deployed): 4-joint /joint_states 500 Hz, /hexo/gait_phase 2 x 500 Hz (left, right),
+   /hexo/reference 500 Hz, /imu/left and /imu/right 200 Hz each -- 2400 msg/s -- for
+   ``--duration`` s; then SIGINT, and every topic's recorded count is compared with what was sent.
+3. A rate ladder on one JointState topic (``--ladder`` msg/s steps) to find the highest rate
+   recorded with zero loss on this machine.
+
+The recorder's CPU time (from the child's rusage) is printed so figures from a shared machine
+can be judged. Nothing is asserted: this prints, tests assert correctness.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def _joint_state(i: int):
+    from sensor_msgs.msg import JointState
+
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 2_000_000, 1_000_000_000)
+    m.name = ["left_hip", "left_knee", "right_hip", "right_knee"]
+    m.position = [0.1 * i, 0.2, 0.3, 0.4]
+    m.velocity = [1.0, 2.0, 3.0, 4.0]
+    m.effort = [5.0, 6.0, 7.0, 8.0]
+    return m
+
+
+def bench_writer(n: int, out: pathlib.Path) -> None:
+    from rclpy.serialization import serialize_message
+
+    from .writer import Rosbag2McapWriter
+
+    data = serialize_message(_joint_state(1))
+    for compression in ("zstd", "lz4", "none"):
+        path = out / f"writer_{compression}"
+        t0 = time.perf_counter()
+        with Rosbag2McapWriter(path, compression=compression, fsync=False) as w:
+            w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+            for i in range(n):
+                w.write("/joint_states", data, 1_000_000_000 + i * 2_000_000)
+        dt = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in path.glob("*.mcap"))
+        print(f"writer {compression:>4}: {n / dt:10.0f} msg/s  ({n} x {len(data)} B CDR, "
+              f"file {size / 1024:.0f} KiB)")
+
+
+def _start_recorder(bag: pathlib.Path, topics: list[str]) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "hexo_motion.nodes.recorder_node", "-o", str(bag), "--topics", *topics]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _stop_recorder(proc: subprocess.Popen) -> tuple[str, float]:
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return out, usage.ru_utime + usage.ru_stime
+
+
+def _wait_matched(pubs, timeout=15.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() > 0 for p in pubs):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _run_traffic(node, streams, duration: float) -> dict[str, int]:
+    """Publish every stream (publisher, rate Hz, make(i)) on a precise schedule; sent counts."""
+    sent = {p.topic_name: 0 for p, _, _ in streams}
+    t0 = time.monotonic()
+    next_t = [t0 for _ in streams]
+    counters = [0 for _ in streams]
+    end = t0 + duration
+    while True:
+        now = time.monotonic()
+        if now >= end:
+            break
+        for k, (pub, hz, make) in enumerate(streams):
+            while next_t[k] <= now and next_t[k] < end:
+                pub.publish(make(counters[k]))
+                counters[k] += 1
+                sent[pub.topic_name] += 1
+                next_t[k] += 1.0 / hz
+        time.sleep(max(0.0, min(next_t) - time.monotonic()))
+    return sent
+
+
+def _recorded(bag: pathlib.Path) -> dict[str, int]:
+    from .reader import BagReader
+
+    counts: dict[str, int] = {}
+    for m in BagReader(bag).messages():
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    return counts
+
+
+def _scenario(node, name, streams, duration, out: pathlib.Path):
+    topics = [p.topic_name for p, _, _ in streams]
+    bag = out / name
+    cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    proc = _start_recorder(bag, topics)
+    if not _wait_matched([p for p, _, _ in streams]):
+        proc.kill()
+        print(f"{name}: recorder never subscribed", file=sys.stderr)
+        return None
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    sent = _run_traffic(node, streams, duration)
+    wall = time.monotonic() - t0
+    time.sleep(0.5)
+    log, cpu = _stop_recorder(proc)
+    cpu -= cpu_before.ru_utime + cpu_before.ru_stime
+    got = _recorded(bag)
+    total_sent, total_got = sum(sent.values()), sum(got.get(t, 0) for t in sent)
+    lost = {t: sent[t] - got.get(t, 0) for t in sent if sent[t] != got.get(t, 0)}
+    print(f"{name}: sent {total_sent} msgs in {wall:.2f} s ({total_sent / wall:.0f} msg/s), recorded "
+          f"{total_got}, lost {total_sent - total_got} {lost or ''}; recorder CPU {cpu:.2f} s "
+          f"({100 * cpu / wall:.0f}% of one core)")
+    return total_sent / wall, total_sent - total_got
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="hexo-bag-bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--duration", type=float, default=5.0, help="seconds of demo traffic")
+    p.add_argument("--writer-messages", type=int, default=50000)
+    p.add_argument("--ladder", type=int, nargs="*", default=[2500, 5000, 10000],
+                   help="single-topic rates (msg/s) to try for the zero-loss ceiling")
+    p.add_argument("--out", default=None, help="folder for the bags (default: a temp folder)")
+    args = p.parse_args(argv)
+    out = pathlib.Path(args.out or tempfile.mkdtemp(prefix="hexo-bag-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"bags in {out}")
+    bench_writer(args.writer_messages, out)
+
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import Imu
+
+    rclpy.init()
+    node = rclpy.create_node("hexo_bag_bench")
+    reliable = QoSProfile(depth=100)
+    streams = [(node.create_publisher(type(_joint_state(0)), "/joint_states", reliable), 500.0, _joint_state)]
+    try:
+        from hexo_msgs.msg import GaitPhase
+
+        def phase(leg):
+            def make(i):
+                m = GaitPhase()
+                m.leg, m.phase, m.phase_rate, m.valid = leg, (i % 500) / 500.0, 1.0, True
+                return m
+            return make
+        pub = node.create_publisher(GaitPhase, "/hexo/gait_phase", reliable)
+        streams += [(pub, 500.0, phase("left")), (pub, 500.0, phase("right"))]
+    except ImportError:
+        print("hexo_msgs/GaitPhase not installed: phase stream left out")
+    try:
+        from hexo_msgs.msg import JointReference
+
+        def reference(i):
+            m = JointReference()
+            m.joint_names = ["left_hip", "left_knee", "right_hip", "right_knee"]
+            m.position = m.velocity = m.position_sigma = [0.1, 0.2, 0.3, 0.4]
+            return m
+        streams.append((node.create_publisher(JointReference, "/hexo/reference", reliable), 500.0, reference))
+    except ImportError:
+        print("hexo_msgs/JointReference not installed: reference stream left out")
+
+    def imu(i):
+        m = Imu()
+        m.angular_velocity.z = 0.01 * i
+        m.linear_acceleration.z = 9.81
+        return m
+    streams += [(node.create_publisher(Imu, "/imu/left", reliable), 200.0, imu),
+                (node.create_publisher(Imu, "/imu/right", reliable), 200.0, imu)]
+    # Streams sharing a publisher (left/right phase) must appear once in the topic list.
+    _scenario(node, "demo_rates", streams, args.duration, out)
+    for rate in args.ladder:
+        pub = node.create_publisher(type(_joint_state(0)), f"/ladder_{rate}", QoSProfile(depth=1000))
+        _scenario(node, f"ladder_{rate}", [(pub, float(rate), _joint_state)], min(args.duration, 3.0), out)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
