@@ -1,0 +1,81 @@
+"""Eq. 13-14 tracking costs and the PI^2 control cost reading of Eq. 11-12, against explicit forms."""
+import numpy as np
+import pytest
+
+from hexo_motion.core.costs import control_cost, immediate_cost, rollout_cost, trajectory_rmse
+from hexo_motion.core.policies import TrackingTask
+
+
+def test_immediate_cost_and_rmse_vectorised():
+    rng = np.random.default_rng(0)
+    q = rng.standard_normal((5, 3, 40))
+    qd = rng.standard_normal((3, 40))
+    r = immediate_cost(q, qd)
+    assert r.shape == (5, 3, 40)
+    assert r[2, 1, 7] == pytest.approx((q[2, 1, 7] - qd[1, 7]) ** 2)
+    rm = trajectory_rmse(q, qd)
+    assert rm[4, 2] == pytest.approx(np.sqrt(sum((q[4, 2, t] - qd[2, t]) ** 2 for t in range(40)) / 40))
+    # a constant offset of 0.1 rad has R = 0.1 exactly
+    assert trajectory_rmse(qd + 0.1, qd) == pytest.approx(np.full(3, 0.1))
+    with pytest.raises(ValueError, match="does not broadcast"):
+        immediate_cost(q, qd[:, :10])
+
+
+def _explicit_control_cost(theta, eps, g, r):
+    """Theodorou et al. 2010 Eq. 8-9 with M_t materialised, one joint at a time, loops everywhere."""
+    n = g.shape[1]
+    r_inv = np.linalg.inv(r)
+    out = np.zeros(eps.shape[0])
+    for k in range(eps.shape[0]):
+        for j in range(theta.size // n):
+            th, ep = theta[j * n:(j + 1) * n], eps[k, j * n:(j + 1) * n]
+            for t in range(g.shape[0]):
+                gt = g[t][:, None]
+                m = r_inv @ gt @ gt.T / (gt.T @ r_inv @ gt).item()
+                assert np.allclose(m @ m, m)  # a projection
+                v = th + m @ ep
+                out[k] += 0.5 * v @ r @ v
+    return out
+
+
+def test_control_cost_closed_form_matches_explicit_projection():
+    rng = np.random.default_rng(1)
+    n, e, j, k = 4, 7, 2, 3
+    g = rng.uniform(0.1, 1.0, (e, n))
+    a = rng.standard_normal((n, n))
+    r = a @ a.T + n * np.eye(n)
+    theta = rng.standard_normal(j * n)
+    eps = rng.standard_normal((k, j * n))
+    np.testing.assert_allclose(control_cost(theta, eps, g, r), _explicit_control_cost(theta, eps, g, r), rtol=1e-10)
+    np.testing.assert_allclose(control_cost(theta, eps, g), _explicit_control_cost(theta, eps, g, np.eye(n)), rtol=1e-10)
+    per_step = control_cost(theta, eps, g, r, per_step=True)
+    assert per_step.shape == (k, e)
+    np.testing.assert_allclose(per_step.sum(axis=1), control_cost(theta, eps, g, r))
+    with pytest.raises(ValueError, match="positive definite"):
+        control_cost(theta, eps, g, -np.eye(n))
+    with pytest.raises(ValueError, match="multiple"):
+        control_cost(theta[:-1], eps, g)
+
+
+def test_rollout_cost_adds_weighted_control_cost():
+    rng = np.random.default_rng(2)
+    g = rng.uniform(0.1, 1.0, (6, 3))
+    theta, eps = rng.standard_normal(3), rng.standard_normal((4, 3))
+    q, qd = rng.standard_normal((4, 1, 6)), rng.standard_normal((1, 6))
+    base = rollout_cost(q, qd)
+    np.testing.assert_allclose(base, ((q - qd) ** 2).sum(axis=(1, 2)))
+    np.testing.assert_allclose(rollout_cost(q, qd, theta, eps, g, control_weight=0.5),
+                               base + 0.5 * control_cost(theta, eps, g))
+    with pytest.raises(ValueError, match="needs theta"):
+        rollout_cost(q, qd, control_weight=1.0)
+
+
+def test_task_total_costs_fast_path_equals_direct_sum():
+    rng = np.random.default_rng(3)
+    qd = rng.standard_normal((4, 150)) * 0.8
+    q = qd + rng.standard_normal((50, 4, 150)) * 1e-3       # near convergence: small differences
+    task = TrackingTask(qd)
+    direct = ((q - qd) ** 2).sum(axis=(1, 2))
+    np.testing.assert_allclose(task.total_costs(q), direct, rtol=1e-7)
+    np.testing.assert_allclose(task.step_costs(q).sum(axis=1), direct, rtol=1e-12)
+    assert task.rmse(q[0]) == pytest.approx(np.sqrt(direct[0] / 600))
