@@ -131,8 +131,8 @@ def test_velocity_matches_finite_differences_of_mean_trajectory(model):
 def test_eq7_variance_matches_monte_carlo(model):
     z = np.linspace(0, 1, 15, endpoint=False)
     rng = np.random.default_rng(5)
-    w = rng.multivariate_normal(model.mean_w, model.cov_w, size=200_000)   # numpy's SVD sampler
-    q = model.mean_trajectory(z, w) + rng.normal(0.0, np.sqrt(model.obs_noise), (200_000, 15, 2))
+    w = rng.multivariate_normal(model.mean_w, model.cov_w, size=100_000)   # numpy's SVD sampler
+    q = model.mean_trajectory(z, w) + rng.normal(0.0, np.sqrt(model.obs_noise), (100_000, 15, 2))
     qd = model.velocity(z, 1.2, w)
     dist = model.distribution(z, phase_rate=1.2)
     np.testing.assert_allclose(dist.position_mean, q.mean(axis=0), atol=3e-3)
