@@ -60,11 +60,16 @@ def _smoothstep(z: float) -> tuple[float, float]:
     return z * z * (3.0 - 2.0 * z), 6.0 * z * (1.0 - z)
 
 
-def _harmonics(w: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """[cos(2 pi k w)..., sin(2 pi k w)...] for k = 1..n, and its d/dw."""
-    k = np.arange(1.0, n + 1.0)
-    c, s = np.cos(TWO_PI * k * w), np.sin(TWO_PI * k * w)
-    return np.concatenate([c, s]), np.concatenate([-s * TWO_PI * k, c * TWO_PI * k])
+_K = np.arange(1.0, max(NORMATIVE_HIP.order, NORMATIVE_KNEE.order, SIGNATURE_HARMONICS, PERTURB_HARMONICS) + 1.0)
+_W = TWO_PI * _K
+
+
+def _curve(curve, cos_k: np.ndarray, sin_k: np.ndarray) -> tuple[float, float]:
+    """(value, d/dw) of a FourierCurve from precomputed cos/sin of its harmonics."""
+    n = curve.order
+    c, s = cos_k[:n], sin_k[:n]
+    return (curve.a0 + float(c @ curve.a + s @ curve.b),
+            float(c @ (_W[:n] * curve.b) - s @ (_W[:n] * curve.a)))
 
 
 @dataclass
@@ -134,19 +139,26 @@ class VirtualWearer:
         dq = (b - a) * dbl            # d q / dz
         w, dw = smooth_phase_warp(z, stride.stance_fraction)
         h = PERTURB_HARMONICS
-        hb, dhb = _harmonics(w, h)
-        sb, dsb = _harmonics(w, SIGNATURE_HARMONICS)
+        # One cos/sin evaluation of harmonics 1..K serves the normative curves (order K), the
+        # signature (first 4) and the per-stride perturbation (first 3).
+        arg = TWO_PI * w * _K
+        cos_k, sin_k = np.cos(arg), np.sin(arg)
+        hb = np.concatenate([cos_k[:h], sin_k[:h]])
+        dhb = np.concatenate([-sin_k[:h] * _W[:h], cos_k[:h] * _W[:h]])
+        ns = SIGNATURE_HARMONICS
+        sb = np.concatenate([cos_k[:ns], sin_k[:ns]])
+        dsb = np.concatenate([-sin_k[:ns] * _W[:ns], cos_k[:ns] * _W[:ns]])
         sig_h, sig_k = self._signature
 
         # hip
-        n_h, dn_h = NORMATIVE_HIP.value_and_derivative(w)
+        n_h, dn_h = _curve(NORMATIVE_HIP, cos_k, sin_k)
         dev_h = n_h - _HIP_MEAN + sig_h @ sb + q[5:5 + 2 * h] @ hb
         ddev_h = (dn_h + sig_h @ dsb + q[5:5 + 2 * h] @ dhb) * dw + dq[5:5 + 2 * h] @ hb
         hip = _HIP_MEAN + p.hip_offset_rad + q[2] + q[0] * dev_h
         dhip = dq[2] + dq[0] * dev_h + q[0] * ddev_h
 
         # knee
-        n_k, dn_k = NORMATIVE_KNEE.value_and_derivative(w)
+        n_k, dn_k = _curve(NORMATIVE_KNEE, cos_k, sin_k)
         dev_k = n_k - _KNEE_MIN + sig_k @ sb + q[5 + 2 * h:] @ hb
         ddev_k = (dn_k + sig_k @ dsb + q[5 + 2 * h:] @ dhb) * dw + dq[5 + 2 * h:] @ hb
         bump, dbump = loading_bump(w)
