@@ -25,7 +25,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "can_bridge = hexo_can_bridge.bridge_node:main",
+            "hexo-can-bench = hexo_can_bridge.bench:main",
+            "hexo-can-budget = hexo_can_bridge.budget:main",
         ],
     },
 )

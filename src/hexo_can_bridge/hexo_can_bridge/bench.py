@@ -1,0 +1,212 @@
+"""Benchmark of the bridge's receive path (console script hexo-can-bench). Prints figures only.
+
+1. decode: BridgeCore.handle on a pre-built realistic frame mix (every received frame of the DBC in
+   proportion to its nominal rate, valid random values), null sink -> frames/s. Target >= 24,000
+   (three times the ~8,000 frames/s a saturated 1 Mbit/s bus can carry).
+2. recv+decode: the same mix pushed through python-can's in-process `virtual` bus and read with
+   BusIO.recv (the bridge's receive loop) -> frames/s.
+3. latency: a sender thread writes one joint cycle (8 frames) every 2 ms in real time on the
+   virtual bus; latency = time the JointState reaches the sink (or, with --ros, the rclpy publish
+   call returns) minus the send timestamp of the frame that completed the set. p50/p99/max.
+With --ros the sink is the node's RosSink (message construction + rclpy publish, SHM transport).
+Measure on an idle machine; inside the vcan VM use the vcan tests' own benchmark instead.
+"""
+from __future__ import annotations
+
+import argparse
+import random
+import statistics
+import threading
+import time
+
+import can
+
+from .bus_io import BusIO
+from .core import BridgeCore
+from .protocol import Protocol
+
+
+class _NullSink:
+    def __init__(self):
+        self.latencies = []
+        self.record = False
+
+    def joint_state(self, s):
+        if self.record:
+            self.latencies.append(time.time() - s.stamp)
+
+    def imu(self, s): pass
+    def wrench(self, s): pass
+    def shoes(self, s): pass
+    def status(self, s): pass
+
+
+def _random_values(proto: Protocol, name: str, rng: random.Random) -> dict:
+    spec = proto.spec(name)
+    vals = {}
+    for s in spec.message.signals:
+        if s.name in (proto.mapping.counter_signal, proto.mapping.checksum_signal):
+            continue
+        lo, hi = s.minimum, s.maximum
+        if s.choices:
+            vals[s.name] = rng.choice(sorted(s.choices))
+        else:
+            vals[s.name] = rng.uniform(lo, hi) if s.scale != 1 else rng.randint(int(lo), int(hi))
+    return vals
+
+
+def frame_mix(proto: Protocol, seconds: float, seed: int = 1) -> list[can.Message]:
+    """`seconds` of bus traffic at the DBC's nominal rates, in time order."""
+    rng = random.Random(seed)
+    events = []
+    for spec in proto.received_frames():
+        if not spec.cycle_time_s:
+            continue
+        n = int(round(seconds / spec.cycle_time_s))
+        for k in range(n):
+            events.append((k * spec.cycle_time_s + rng.uniform(0, 1e-4), spec.name))
+    events.sort()
+    out = []
+    for t, name in events:
+        out.append(can.Message(arbitration_id=proto.frame_id(name), data=proto.encode(name, _random_values(proto, name, rng)),
+                               is_extended_id=False, timestamp=t))
+    return out
+
+
+def bench_decode(proto: Protocol, frames: list, repeats: int = 3) -> float:
+    best = 0.0
+    for _ in range(repeats):
+        core = BridgeCore(proto, _NullSink(), lambda i, d: True)
+        t0 = time.perf_counter()
+        for m in frames:
+            core.handle(m)
+        best = max(best, len(frames) / (time.perf_counter() - t0))
+        assert not core.health.errors, core.health.errors
+    return best
+
+
+def bench_recv_decode(proto: Protocol, frames: list, sink=None) -> float:
+    channel = f"bench-{time.monotonic_ns()}"
+    tx = can.Bus(interface="virtual", channel=channel)
+    io = BusIO("virtual", channel)
+    io.open()
+    core = BridgeCore(proto, sink or _NullSink(), io.send)
+    for m in frames:
+        tx.send(m)
+    t0 = time.perf_counter()
+    n = 0
+    while n < len(frames):
+        m = io.recv(0.5)
+        if m is None:
+            break
+        core.handle(m)
+        n += 1
+    rate = n / (time.perf_counter() - t0)
+    io.close()
+    tx.shutdown()
+    return rate
+
+
+def bench_latency(proto: Protocol, seconds: float, sink) -> list[float]:
+    channel = f"lat-{time.monotonic_ns()}"
+    tx = can.Bus(interface="virtual", channel=channel)
+    io = BusIO("virtual", channel)
+    io.open()
+    core = BridgeCore(proto, sink, io.send)
+    rng = random.Random(2)
+    joints = proto.mapping.joint_names
+    running = True
+
+    def rx():
+        while running:
+            m = io.recv(0.05)
+            if m is not None:
+                core.handle(m)
+
+    th = threading.Thread(target=rx, daemon=True)
+    th.start()
+    sink.record = True
+    period = proto.cycle_time(proto.mapping.joints[0].encoder.frame)
+    deadline = time.monotonic()
+    end = deadline + seconds
+    while deadline < end:
+        for j in joints:
+            for fid, data in proto.encode_joint_sensors(j, rng.uniform(-1, 1), rng.uniform(-3, 3), rng.uniform(-50, 50)):
+                tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        deadline += period
+        time.sleep(max(0.0, deadline - time.monotonic()))
+    time.sleep(0.05)
+    running = False
+    th.join()
+    io.close()
+    tx.shutdown()
+    return sink.latencies
+
+
+def _pct(xs, q):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Receive-path benchmark of the HEXO CAN bridge (in-process virtual bus).")
+    ap.add_argument("--seconds", type=float, default=2.0, help="bus seconds of traffic for the throughput runs")
+    ap.add_argument("--latency-seconds", type=float, default=3.0)
+    ap.add_argument("--ros", action="store_true", help="publish through the node's RosSink (needs the workspace)")
+    ap.add_argument("--dbc", default=None)
+    ap.add_argument("--mapping", default=None)
+    args = ap.parse_args(argv)
+    proto = Protocol.load(args.dbc, args.mapping)
+    frames = frame_mix(proto, args.seconds)
+    print(f"frame mix: {len(frames)} frames = {args.seconds:g} s of bus traffic at DBC rates "
+          f"({len(frames) / args.seconds:.0f} frames/s)")
+    rate = bench_decode(proto, frames)
+    print(f"decode (BridgeCore.handle, null sink):   {rate:10.0f} frames/s  (target >= 24000: "
+          f"{'PASS' if rate >= 24000 else 'BELOW'})")
+    node = None
+    if args.ros:
+        import rclpy
+
+        from .bridge_node import RosSink
+
+        rclpy.init()
+        node = rclpy.create_node("can_bench")
+        node.stamp = lambda t: __import__("hexo_can_bridge.bridge_node", fromlist=["_time_msg"])._time_msg(t)
+        node.topic = lambda p, d: d
+        ros_sink = RosSink(node, proto)
+        rate = bench_recv_decode(proto, frames, ros_sink)
+        print(f"virtual recv + decode + ROS publish:     {rate:10.0f} frames/s")
+
+        class _Timed(RosSink):
+            pass
+
+        ros_sink.latencies, ros_sink.record = [], False
+        orig = ros_sink.joint_state
+
+        def timed(s):
+            orig(s)
+            if ros_sink.record:
+                ros_sink.latencies.append(time.time() - s.stamp)
+
+        ros_sink.joint_state = timed
+        sink, label = ros_sink, "CAN frame -> JointState published (rclpy)"
+    else:
+        rate = bench_recv_decode(proto, frames)
+        print(f"virtual recv + decode (BusIO, null sink): {rate:10.0f} frames/s")
+        sink, label = _NullSink(), "CAN frame -> JointState at sink"
+    lat = bench_latency(proto, args.latency_seconds, sink)
+    if lat:
+        print(f"latency {label}: n={len(lat)} p50={_pct(lat, .5) * 1e6:.0f} us p99={_pct(lat, .99) * 1e6:.0f} us "
+              f"max={max(lat) * 1e6:.0f} us mean={statistics.fmean(lat) * 1e6:.0f} us")
+    else:
+        print("latency: no JointState assembled")
+    if node is not None:
+        node.destroy_node()
+        import rclpy
+
+        rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
