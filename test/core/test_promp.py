@@ -186,7 +186,9 @@ def test_trajectory_log_likelihood_closed_form(model):
     assert one.trajectory_log_likelihood([0.4], [x]) == pytest.approx(uni, rel=1e-10)
 
 
-def test_conditioning_matches_information_form_bayes(model):
+def test_conditioning_matches_brute_force_joint_gaussian(model):
+    """Condition the joint Gaussian of [w; y], y = H w + noise, by the Schur complement of its
+    full covariance inverted with np.linalg.inv (the implementation uses the information form)."""
     z_obs = np.array([0.1, 0.35, 0.6])
     q_obs = np.array([[0.35, 0.5], [0.2, 0.7], [0.4, 0.8]])
     noise = 1e-4
@@ -196,9 +198,11 @@ def test_conditioning_matches_information_form_bayes(model):
     for t in range(3):
         H[2 * t, :8] = phi[t]
         H[2 * t + 1, 8:] = phi[t]
-    prec = np.linalg.inv(model.cov_w) + H.T @ H / noise
-    cov_ref = np.linalg.inv(prec)
-    mean_ref = cov_ref @ (np.linalg.inv(model.cov_w) @ model.mean_w + H.T @ q_obs.reshape(-1) / noise)
+    S, mu = model.cov_w, model.mean_w
+    joint_cov = np.block([[S, S @ H.T], [H @ S, H @ S @ H.T + noise * np.eye(6)]])
+    s_wy, s_yy_inv = joint_cov[:16, 16:], np.linalg.inv(joint_cov[16:, 16:])
+    mean_ref = mu + s_wy @ s_yy_inv @ (q_obs.reshape(-1) - H @ mu)
+    cov_ref = S - s_wy @ s_yy_inv @ s_wy.T
     np.testing.assert_allclose(post.mean_w, mean_ref, atol=1e-7)
     np.testing.assert_allclose(post.cov_w, cov_ref, atol=1e-9)
     assert np.linalg.eigvalsh(post.cov_w).min() > 0

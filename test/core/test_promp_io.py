@@ -93,7 +93,7 @@ def _broken(model, **changes):
     (lambda d: d.update(mean_w=np.array(d["mean_w"]).reshape(8, 5).tolist()), "mean must be 4 rows .one per joint. of 10 weights"),
     (lambda d: d.update(cov_w=np.eye(30).tolist()), r"covariance has shape \(30, 30\), expected \(40, 40\) = 4 joints x 10 basis"),
     (lambda d: d.update(obs_noise_var=[1e-4] * 3), "observation noise has 3 entries, expected one variance per joint .4."),
-    (lambda d: d.update(obs_noise_var=[1e-4, -1e-4, 1e-4, 1e-4]), "must be non-negative"),
+    (lambda d: d.update(obs_noise_var=[1e-4, -1e-4, 1e-4, 1e-4]), "observation noise variances must be positive"),
     (lambda d: d["mean_w"][2].__setitem__(3, "x"), "mean contains a non-number 'x'"),
     (lambda d: d["mean_w"][2].pop(), "mean is a ragged list"),
     (lambda d: d.update(num_basis=0), "num_basis must be a positive integer"),

@@ -80,3 +80,28 @@ def test_hip_knee_correlation_is_kept(model):
     sd = np.sqrt(np.diag(model.cov_w))
     corr = model.cov_w / np.outer(sd, sd)
     assert np.abs(corr[:n, n:]).max() > 0.3     # measured 0.46 (after the automatic shrinkage)
+
+
+def test_within_subject_cycles_of_different_lengths():
+    """NONAN GaitPrint (200 Hz overground walking, 2 adults x 2 legs): split at heel strikes
+    (partial ends dropped), learn from each leg's first 20 cycles (173-231 samples each), predict
+    its later cycles. Measured held-out RMSE 0.020-0.026 rad per leg: a wearer repeats their own
+    gait about 5x more closely than boys resemble each other."""
+    from hexo_motion.core.cycles import split_cycles, uniform_phase
+
+    with open(gait_file("nonan_gaitprint_timeseries.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    legs = {}
+    for r in rows:
+        legs.setdefault((r["subject"], r["trial"], r["side"]), []).append(r)
+    assert len(legs) == 4
+    for key, leg in legs.items():
+        q = np.array([[float(r["hip_flexion_rad"]), float(r["knee_flexion_rad"])] for r in leg])
+        cycles = split_cycles(q, np.array([int(r["heel_strike"]) for r in leg]))
+        assert len(cycles) >= 40 and len({len(c) for c in cycles}) > 1
+        model = ProMP.fit(cycles[:20], ["hip", "knee"])
+        test = cycles[20:]
+        err = np.concatenate([model.mean_trajectory(uniform_phase(len(c))) - c for c in test])
+        assert np.sqrt(np.mean(err ** 2)) <= 0.03, key
+        ll = [model.trajectory_log_likelihood(uniform_phase(len(c))[::4], c[::4]) for c in test]
+        assert np.all(np.isfinite(ll)), key

@@ -202,8 +202,8 @@ class ProMP:
         for label, arr in (("mean", mean), ("covariance", cov), ("observation noise", noise)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{label} contains NaN or infinite values")
-        if np.any(noise < 0.0):
-            raise ValueError("observation noise variances must be non-negative")
+        if np.any(noise <= 0.0):
+            raise ValueError("observation noise variances must be positive")
         if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
             raise ValueError("covariance is not symmetric")
         cov = 0.5 * (cov + cov.T)
@@ -416,11 +416,15 @@ class ProMP:
             raise ValueError(f"q must have shape ({z.shape[0]}, {self.num_joints}), got {q.shape}")
         psi, _ = self.block_design(z)
         resid = q.reshape(-1) - psi @ self.mean_w
-        a = psi @ self._chol
-        cov = a @ a.T + np.diag(np.tile(self.obs_noise, z.shape[0]))
-        chol = np.linalg.cholesky(cov)
-        y = np.linalg.solve(chol, resid)
-        return float(-0.5 * (resid.size * np.log(2.0 * np.pi) + 2.0 * np.sum(np.log(np.diag(chol))) + y @ y))
+        noise = np.tile(self.obs_noise, z.shape[0])             # diagonal Sigma_y, (T*J,)
+        # Woodbury / matrix-determinant lemma with cov = B B^T + diag(noise), B = Psi L: only a
+        # (J*N x J*N) factorisation, whatever the number of samples T.
+        b = psi @ self._chol
+        g_chol = np.linalg.cholesky(np.eye(self.num_weights) + b.T @ (b / noise[:, None]))
+        u = np.linalg.solve(g_chol, b.T @ (resid / noise))
+        quad = float(resid @ (resid / noise) - u @ u)
+        log_det = float(np.sum(np.log(noise)) + 2.0 * np.sum(np.log(np.diag(g_chol))))
+        return -0.5 * (resid.size * np.log(2.0 * np.pi) + log_det + quad)
 
     # ------------------------------------------------------------------ new models from this one
     def _replace(self, mean_w=None, cov_w=None, chol=None, metadata=None) -> "ProMP":
@@ -444,8 +448,8 @@ class ProMP:
 
         ``z_obs`` (K,) phases, ``q_obs`` (K, len(joints)) radians (or (K,) for one joint),
         ``joints`` names or indices observed (default all), ``obs_noise`` the observation VARIANCE
-        in rad^2: a scalar, one per observed joint, or None for the model's fitted Sigma_y. Uses
-        the Joseph form so the new covariance stays symmetric positive definite.
+        in rad^2: a scalar, one per observed joint, or None for the model's fitted Sigma_y. Computed
+        in information form (J*N-sized, however many points), so the result stays positive definite.
         """
         z = _as_phase(z_obs)
         idx = (list(range(self.num_joints)) if joints is None
@@ -466,12 +470,13 @@ class ProMP:
         rows = (np.arange(z.shape[0])[:, None] * self.num_joints + np.asarray(idx)[None, :]).reshape(-1)
         h = psi[rows]                                             # (K*Jo, J*N)
         r = np.tile(noise, z.shape[0])
-        s = h @ self.cov_w @ h.T + np.diag(r)
-        gain = np.linalg.solve(s, h @ self.cov_w).T               # cov H^T S^-1, S symmetric
-        mean = self.mean_w + gain @ (q.reshape(-1) - h @ self.mean_w)
-        a = np.eye(self.num_weights) - gain @ h
-        cov = a @ self.cov_w @ a.T + (gain * r) @ gain.T
+        # information form: posterior precision = cov_w^-1 + H^T R^-1 H, a (J*N x J*N) problem
+        # however many points are observed; symmetric positive definite by construction.
+        precision = self._chol_inv.T @ self._chol_inv + h.T @ (h / r[:, None])
+        p_chol_inv = np.linalg.inv(np.linalg.cholesky(precision))
+        cov = p_chol_inv.T @ p_chol_inv
         cov = 0.5 * (cov + cov.T)
+        mean = self.mean_w + cov @ (h.T @ ((q.reshape(-1) - h @ self.mean_w) / r))
         meta = dict(self.metadata, conditioned_on=int(q.size))
         return ProMP(self.joint_names, self.num_basis, self.width, self.ridge, mean, cov,
                      self.obs_noise, self.num_demos, meta)

@@ -173,8 +173,8 @@ def from_dict(doc, source: str = "<model dict>") -> ProMP:
     for label, arr in (("mean", mean), ("covariance", cov), ("observation noise", noise)):
         if not np.all(np.isfinite(arr)):
             fail(f"{label} contains NaN or infinite values")
-    if np.any(noise < 0):
-        fail("observation noise variances must be non-negative")
+    if np.any(noise <= 0):
+        fail("observation noise variances must be positive")
     scale = max(float(np.max(np.abs(cov))), np.finfo(float).tiny)
     asym = float(np.max(np.abs(cov - cov.T)))
     if asym > SYMMETRY_RTOL * scale:
