@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from functools import reduce
 from typing import Callable
 
+import can
 import numpy as np
 
 from hexo_can_bridge.protocol import (ChecksumError, DlcError, FrameError, HLC_NODE, Protocol, RangeError)
@@ -96,6 +97,8 @@ class SimCore:
         self.events: list[tuple[float, int, str]] = []   # true (time, leg, 'heel_strike'|'toe_off')
         self._events_until = 0.0
         self.frame_counts: dict[str, int] = {}
+        self.tx_errors = 0
+        self.send_timeout = 0.0
         self.rx_counts: dict[str, int] = {"command": 0, "safe_stop": 0, "rejected": 0, "ignored": 0}
         self._fault_rotation = 0
         self._faults_reported: set = set()
@@ -308,7 +311,12 @@ class SimCore:
         self.frame_counts[name] = self.frame_counts.get(name, 0) + 1
         sent.append(msg)
         if self.bus is not None:
-            self.bus.send(msg)
+            try:
+                self.bus.send(msg, timeout=self.send_timeout)
+            except can.CanError:
+                # Full TX queue (ENOBUFS) or the interface is down: a real device's frame is
+                # lost too. Counted, and the simulation keeps its schedule.
+                self.tx_errors += 1
 
     # -------------------------------------------------------------------------------- run
     def step(self) -> list:

@@ -1,0 +1,229 @@
+"""`ros2 run hexo_sim_node sim`: the simulated HEXO + wearer on a CAN bus, as a thin ROS 2 node.
+
+All behaviour is in SimCore (no ROS); this node only
+
+* opens the python-can bus (parameters `interface`, default socketcan, and `channel`, vcan0),
+* runs SimCore in its own thread (a 1 kHz rclpy timer would jitter far more than the CAN
+  schedule allows), paced to the wall clock (`real_time`, default true) or at `rate` x real
+  time (`real_time:=false`, `rate:=0` = as fast as possible),
+* publishes the truth on `ground_truth_topic` (hexo_msgs/SimGroundTruth, `gt_rate_hz`) and, when
+  not real time (or `publish_clock:=true`), rosgraph_msgs/Clock on /clock so nodes with
+  use_sim_time follow the simulation,
+* offers std_srvs/Trigger `~/operator_reset` (the ARM panel's operator procedure that leaves
+  SAFE_STOP/FAULT),
+* stops by itself after `duration` s of simulated time (or `--steps N` ticks) when > 0.
+
+Time base: simulation time t = 0 at start maps to ROS time `start_time` (default: the wall
+clock at start), so CAN frame timestamps, /clock and ground-truth stamps share one clock.
+
+Command-line shortcuts (override the parameters): --subject NAME --seed N --mode M --duration S
+--steps N --rate R --fast (= real_time false) --interface I --channel C.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from .sim_core import GroundTruth, SimCore
+from .wearer import JOINTS
+
+
+def _stamp(seconds: float):
+    from builtin_interfaces.msg import Time
+    sec = math.floor(seconds)
+    ns = int(round((seconds - sec) * 1e9))
+    if ns >= 1_000_000_000:
+        sec, ns = sec + 1, ns - 1_000_000_000
+    return Time(sec=int(sec), nanosec=ns)
+
+
+def truth_to_msg(truth: GroundTruth, msg, time_offset: float):
+    """Fill a hexo_msgs/SimGroundTruth from a GroundTruth (see the .msg for fields and units)."""
+    w, j = truth.wearer, truth.joints
+    msg.header.stamp = _stamp(time_offset + truth.t)
+    msg.header.frame_id = ""
+    msg.subject = truth.subject
+    msg.joint_names = list(JOINTS)
+    msg.wearer_position = w.position.tolist()
+    msg.wearer_velocity = w.velocity.tolist()
+    msg.position = j.position.tolist()
+    msg.velocity = j.velocity.tolist()
+    msg.interaction_torque = j.torque.tolist()
+    msg.measured_position = j.measured_position.tolist()
+    msg.measured_velocity = j.measured_velocity.tolist()
+    msg.measured_torque = j.measured_torque.tolist()
+    msg.reference_position = j.reference.tolist()
+    msg.reference_velocity = j.reference_velocity.tolist()
+    msg.phase = w.phase.tolist()
+    msg.phase_rate = w.phase_rate.tolist()
+    msg.in_stance = [bool(x) for x in w.in_stance]
+    msg.stride_index = [int(x) for x in w.stride_index]
+    msg.last_heel_strike = [_stamp(time_offset + x) for x in truth.last_heel_strike]
+    msg.last_toe_off = [_stamp(time_offset + x) for x in truth.last_toe_off]
+    msg.stride_duration = w.stride_duration.tolist()
+    msg.stance_fraction = w.stance_fraction.tolist()
+    msg.speed = float(w.speed)
+    msg.cadence = float(w.cadence)
+    msg.shoe_force = truth.shoe_forces.ravel().tolist()
+    msg.exo_mode = int(truth.exo_mode)
+    return msg
+
+
+class SimNode(Node):
+    def __init__(self, overrides: dict | None = None):
+        super().__init__("hexo_sim", parameter_overrides=[Parameter(k, value=v) for k, v in (overrides or {}).items()])
+        p = {
+            "subject": "train_1", "seed": 0, "interface": "socketcan", "channel": "vcan0",
+            "mode": "zero_force", "real_time": True, "rate": 1.0, "noise_scale": 1.0,
+            "duration": 0.0, "steps": 0, "gt_rate_hz": 500.0, "clock_rate_hz": 1000.0,
+            "publish_clock": False, "subjects_file": "", "dbc_file": "", "mapping_file": "",
+            "ground_truth_topic": "/hexo/sim/ground_truth", "start_time": -1.0,
+        }
+        for name, default in p.items():
+            self.declare_parameter(name, default)
+        g = {name: self.get_parameter(name).value for name in p}
+        self.cfg = g
+        from hexo_can_bridge.protocol import Protocol
+        import can
+
+        protocol = Protocol.load(g["dbc_file"] or None, g["mapping_file"] or None)
+        try:
+            self.bus = can.Bus(interface=g["interface"], channel=g["channel"])
+        except Exception as exc:  # python-can raises several types for a missing interface
+            raise OSError(f"cannot open CAN bus interface={g['interface']!r} channel={g['channel']!r}: {exc}") from exc
+        self.time_offset = time.time() if g["start_time"] < 0 else float(g["start_time"])
+        self.sim = SimCore(subject=g["subject"], seed=int(g["seed"]), bus=self.bus, protocol=protocol, mode=g["mode"],
+                           noise_scale=float(g["noise_scale"]), subjects_path=g["subjects_file"] or None,
+                           time_offset=self.time_offset)
+        self.sim.send_timeout = 0.0
+        self.lock = threading.Lock()
+        from hexo_msgs.msg import SimGroundTruth
+        self._gt_cls = SimGroundTruth
+        self.gt_pub = self.create_publisher(SimGroundTruth, g["ground_truth_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.clock_pub = None
+        if not g["real_time"] or g["publish_clock"]:
+            from rosgraph_msgs.msg import Clock
+            self._clock_cls = Clock
+            self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        from std_srvs.srv import Trigger
+        self.create_service(Trigger, "~/operator_reset", self._on_reset)
+        dt = self.sim.dt
+        self._gt_every = max(1, int(round(1.0 / (g["gt_rate_hz"] * dt)))) if g["gt_rate_hz"] > 0 else 0
+        self._clock_every = max(1, int(round(1.0 / (g["clock_rate_hz"] * dt)))) if g["clock_rate_hz"] > 0 else 1
+        self.stop = threading.Event()
+        self.finished = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="hexo_sim", daemon=True)
+        self.get_logger().info(
+            f"simulating subject '{g['subject']}' (seed {g['seed']}, {g['mode']}) on {g['interface']}:{g['channel']}, "
+            f"dt {dt * 1e3:.1f} ms, {'real time' if g['real_time'] else 'rate ' + str(g['rate']) + ' x real time (0 = unpaced), /clock published'}")
+        self.thread.start()
+
+    def _on_reset(self, _req, resp):
+        with self.lock:
+            self.sim.exo.operator_reset()
+        resp.success, resp.message = True, "operator reset: SAFE_STOP/FAULT cleared"
+        self.get_logger().info(resp.message)
+        return resp
+
+    def _publish(self) -> None:
+        sim = self.sim
+        if self.clock_pub is not None and sim.tick % self._clock_every == 0:
+            c = self._clock_cls()
+            c.clock = _stamp(self.time_offset + sim.t)
+            self.clock_pub.publish(c)
+        if self._gt_every and sim.tick % self._gt_every == 0 and sim.truth is not None:
+            self.gt_pub.publish(truth_to_msg(sim.truth, self._gt_cls(), self.time_offset))
+
+    def _run(self) -> None:
+        g, sim = self.cfg, self.sim
+        rate = 1.0 if g["real_time"] else float(g["rate"])
+        max_ticks = int(g["steps"]) or (int(round(g["duration"] / sim.dt)) if g["duration"] > 0 else 0)
+        wall0, last_log = time.monotonic(), time.monotonic()
+        try:
+            while not self.stop.is_set() and rclpy.ok():
+                with self.lock:
+                    sim.step()
+                self._publish()
+                if max_ticks and sim.tick >= max_ticks:
+                    break
+                if rate > 0:
+                    lag = sim.t / rate - (time.monotonic() - wall0)
+                    if lag > 0:
+                        time.sleep(lag)
+                now = time.monotonic()
+                if now - last_log > 10.0:
+                    last_log = now
+                    self.get_logger().info(f"t={sim.t:.1f} s, frames {sum(sim.frame_counts.values())}, "
+                                           f"tx errors {sim.tx_errors}, rx {sim.rx_counts}, mode {sim.exo.state}")
+        except Exception as exc:  # report, then let main() exit non-zero
+            self.get_logger().error(f"simulation stopped: {exc!r}")
+            self.error = exc
+        finally:
+            self.get_logger().info(f"simulation ended at t={sim.t:.3f} s: {sum(sim.frame_counts.values())} frames sent, "
+                                   f"{sim.tx_errors} tx errors, rx {sim.rx_counts}")
+            self.finished.set()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2.0)
+        try:
+            self.bus.shutdown()
+        except Exception:
+            pass
+
+
+def _parse_cli(argv):
+    ap = argparse.ArgumentParser(prog="sim", description=__doc__.splitlines()[0], add_help=True)
+    ap.add_argument("--subject")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--mode", choices=["zero_force", "assist"])
+    ap.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    ap.add_argument("--steps", type=int, help="stop after this many ticks")
+    ap.add_argument("--rate", type=float, help="pace at rate x real time (implies --fast); 0 = unpaced")
+    ap.add_argument("--fast", action="store_true", help="not real time: publish /clock")
+    ap.add_argument("--interface")
+    ap.add_argument("--channel")
+    ap.add_argument("--noise-scale", type=float, dest="noise_scale")
+    args, rest = ap.parse_known_args(argv)
+    overrides = {k: v for k, v in vars(args).items() if v is not None and k != "fast"}
+    if args.fast or args.rate is not None:
+        overrides["real_time"] = False
+    return overrides, rest
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    overrides, rest = _parse_cli(argv)
+    rclpy.init(args=[sys.argv[0]] + rest)
+    node = None
+    try:
+        try:
+            node = SimNode(overrides)
+        except (ValueError, KeyError, OSError) as err:
+            print(f"[hexo_sim] error: {err}", file=sys.stderr)
+            return 2
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while rclpy.ok() and not node.finished.is_set():
+                executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            pass
+        return 1 if getattr(node, "error", None) else 0
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
