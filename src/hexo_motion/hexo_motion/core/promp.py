@@ -174,7 +174,8 @@ class ProMP:
     def __init__(self, joint_names: Sequence[str], num_basis: int = DEFAULT_NUM_BASIS,
                  width: float | None = None, ridge: float = DEFAULT_RIDGE,
                  mean_w=None, cov_w=None, obs_noise=None, num_demos: int = 0,
-                 metadata: Mapping | None = None, _chol: np.ndarray | None = None):
+                 metadata: Mapping | None = None, _chol: np.ndarray | None = None,
+                 _chol_inv: np.ndarray | None = None):
         names = tuple(str(n) for n in joint_names)
         if not names:
             raise ValueError("a ProMP needs at least one joint name")
@@ -219,7 +220,7 @@ class ProMP:
         self.metadata = dict(metadata or {})
         self._chol = _chol
         # Inverse Cholesky factor, once: Mahalanobis distances become one triangular matvec.
-        self._chol_inv = np.linalg.inv(_chol)
+        self._chol_inv = np.linalg.inv(_chol) if _chol_inv is None else _chol_inv
         self._log_det = 2.0 * float(np.sum(np.log(np.diag(_chol))))
         for arr in (self.mean_w, self.cov_w, self.obs_noise, self._chol, self._chol_inv):
             arr.setflags(write=False)
@@ -347,12 +348,16 @@ class ProMP:
                              f" = {self.num_joints} joints x {self.num_basis} basis, got {w.shape}")
         return w
 
+    def _per_joint(self, w: np.ndarray) -> np.ndarray:
+        """Stacked weights (..., J*N) as (..., N, J) columns, so Phi (T, N) @ it is (..., T, J)."""
+        return w.reshape(w.shape[:-1] + (self.num_joints, self.num_basis)).swapaxes(-1, -2)
+
     # ------------------------------------------------------------------ trajectories
     def mean_trajectory(self, z, weights=None) -> np.ndarray:
         """Positions (T, J) at phases z for ``weights`` (default mean_w); (n, T, J) for (n, J*N)."""
         w = self._weights(weights)
         phi = self.basis.values(_as_phase(z))
-        return np.einsum("tn,...jn->...tj", phi, w.reshape(w.shape[:-1] + (self.num_joints, self.num_basis)))
+        return phi @ self._per_joint(w)
 
     def velocity(self, z, phase_rate=1.0, weights=None) -> np.ndarray:
         """Velocities dq/dt = dPhi/dz w * dz/dt, (T, J) (or (n, T, J)); phase_rate scalar or (T,)."""
@@ -364,8 +369,7 @@ class ProMP:
             if rate.shape != z.shape:
                 raise ValueError(f"phase_rate has shape {rate.shape}, expected a scalar or {z.shape}")
             rate = rate[:, None]
-        dq = np.einsum("tn,...jn->...tj", dphi, w.reshape(w.shape[:-1] + (self.num_joints, self.num_basis)))
-        return dq * rate
+        return (dphi @ self._per_joint(w)) * rate
 
     def _joint_blocks(self) -> np.ndarray:
         """The J diagonal N x N blocks of cov_w, (J, N, N)."""
@@ -433,7 +437,8 @@ class ProMP:
                      self.cov_w if cov_w is None else cov_w,
                      self.obs_noise, self.num_demos,
                      self.metadata if metadata is None else metadata,
-                     _chol=self._chol if cov_w is None else chol)
+                     _chol=self._chol if cov_w is None else chol,
+                     _chol_inv=self._chol_inv if cov_w is None else None)
 
     def with_mean(self, weights) -> "ProMP":
         """Same covariance (and cached factorisation), another mean (the adapter's update)."""
