@@ -19,6 +19,11 @@ builtin_interfaces/Time event_time
 bool accepted
 string reason
 
+# For accepted heel strikes: whether the cycle it closes (previous accepted strike -> this one) is
+# a plausible full cycle usable for learning/adaptation (false e.g. after a missed strike; the
+# strike still re-anchors the phase). `reason` says why not.
+bool cycle_valid
+
 # For accepted heel strikes: duration of the cycle that just ended (s), and the index of the
 # cycle that starts now. 0 when unknown.
 float64 cycle_duration

@@ -39,7 +39,9 @@ def test_every_console_script_is_where_ros2_run_looks(pkg):
 
 def test_the_workspace_declares_its_nodes():
     names = {ep.name for pkg in PACKAGES for ep in _console_scripts(pkg)}
-    assert "hexo-bench" in names
+    for expected in ("hexo-bench", "promp_generator", "pibb_adapter", "gait_phase", "recorder",
+                     "bag_player", "can_bridge", "sim"):
+        assert expected in names, f"console script {expected} is not declared"
 
 
 def test_config_is_installed_with_the_packages():
@@ -47,3 +49,21 @@ def test_config_is_installed_with_the_packages():
     repo_config = pathlib.Path(__file__).resolve().parents[2] / "config"
     expected = sorted(p.name for p in repo_config.iterdir() if p.is_file())
     assert sorted(p.name for p in share.iterdir()) == expected
+
+
+def test_launch_file_starts_only_installed_executables():
+    """The launch file is for real Jazzy installs (launch_ros is not installable here): parse it and
+    check every Node(package=..., executable=...) is where `ros2 launch` will look."""
+    import ast
+    share = pathlib.Path(get_package_share_directory("hexo_motion"))
+    launch_file = share / "launch" / "hexo_graph.launch.py"
+    tree = ast.parse(launch_file.read_text())
+    nodes = []
+    for call in ast.walk(tree):
+        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node":
+            kw = {k.arg: k.value.value for k in call.keywords if isinstance(k.value, ast.Constant)}
+            nodes.append((kw["package"], kw["executable"]))
+    assert len(nodes) >= 5
+    for pkg, exe in nodes:
+        path = pathlib.Path(get_package_prefix(pkg)) / "lib" / pkg / exe
+        assert path.is_file() and os.access(path, os.X_OK), f"launch file starts {pkg}/{exe}: {path} missing"

@@ -1,0 +1,45 @@
+# ROS 2 parameters of the HEXO motion graph (ros2 run ... --ros-args --params-file config/hexo_motion.yaml,
+# or the launch file src/hexo_motion/launch/hexo_graph.launch.py). Angles rad, times s.
+/**:
+  ros__parameters:
+    use_sim_time: false
+
+gait_phase:
+  ros__parameters:
+    shoe_topic: /hexo/shoe_forces
+    phase_topic: /hexo/gait_phase
+    events_topic: /hexo/gait_events
+    body_weight: 0.0            # N; 0 = calibrate from the observed peak loads
+    on_fraction: 0.20           # heel-strike threshold, fraction of body weight
+    off_fraction: 0.05          # toe-off threshold (hysteresis)
+    refractory: 0.3             # s: a second strike sooner than this is rejected
+    min_cycle: 0.4              # s: plausible stride durations
+    max_cycle: 3.0
+    left_gyro_topic: ""         # sensor_msgs/Imu of the left shank/foot: fallback when force is missing
+    right_gyro_topic: ""
+    gyro_axis: 1                # 0=x 1=y 2=z: the sagittal angular rate
+    stale_timeout: 0.1          # s without shoe data -> phase invalid
+
+promp_generator:
+  ros__parameters:
+    model_file: ""              # ProMP model from hexo-learn (required)
+    rate: 500.0                 # Hz
+    blend_phase: 0.1            # fraction of a cycle over which hand-overs are blended
+    stale_timeout: 0.1          # s without phase -> hold the last safe reference
+    trust_distance: 3.0         # Mahalanobis radius around the learned weights
+    # Joint order: left_hip, left_knee, right_hip, right_knee (flexion positive).
+    limits.position_min: [-0.5, -0.05, -0.5, -0.05]
+    limits.position_max: [1.2, 1.6, 1.2, 1.6]
+    limits.velocity_max: [6.0, 10.0, 6.0, 10.0]
+
+pibb_adapter:
+  ros__parameters:
+    model_file: ""
+    state_file: ""              # persisted adaptation (atomic JSON); "" = not persisted
+    resume: true
+    cost_mode: tracking         # tracking (paper Eq. 13-14) | interaction_torque (black box)
+    num_rollouts: 50            # K
+    num_steps: 150              # E
+    iterations_per_cycle: 1
+    exploration_scale: 1.0
+    seed: 0

@@ -1,0 +1,276 @@
+"""`ros2 run hexo_motion pibb_adapter`: one PI^BB update of a leg's ProMP weights per heel strike.
+
+Thin shell around core.online_adapter (cost_mode "tracking", the paper's method) and
+core.torque_adapter (cost_mode "interaction_torque", the black-box case):
+  in   /hexo/joint_states  sensor_msgs/JointState (position rad; effort = interaction torque Nm)
+       /hexo/gait_events   hexo_msgs/GaitEvent (accepted heel strikes close a cycle)
+  out  /hexo/promp_weights hexo_msgs/ProMPWeights (the leg's new weights; the generator adopts them
+                           at that leg's next heel strike)
+       /hexo/adaptation    hexo_msgs/AdaptationReport (R before/after, K, E, update time, converged)
+       /diagnostics        refused cycles with their reasons, updates, state file
+
+The state (weights, exploration covariance, update count, RNG) is written atomically to
+`state_file` after every update and restored on start (`resume`, default true). A corrupt state
+file stops the node with a clear error instead of silently restarting the adaptation.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+from hexo_msgs.msg import AdaptationReport, GaitEvent, ProMPWeights
+
+from ..core import promp_io
+from ..core.online_adapter import (AdapterConfig, CycleRejected, LegAdapter, load_adapter_state,
+                                   save_adapter_state, validate_cycle)
+from ..core.pibb import PIBBConfig
+from ..core.torque_adapter import TorqueAdapterConfig, TorqueCostAdapter
+from .promp_generator_node import leg_of
+from .ros_util import LEGS, diagnostic, spin_node, to_sec
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+class _LegBuffer:
+    """Joint samples of one leg since its last accepted heel strike."""
+
+    def __init__(self, maxlen: int = 20000):
+        self.times: deque[float] = deque(maxlen=maxlen)
+        self.positions: deque[np.ndarray] = deque(maxlen=maxlen)
+        self.efforts: deque[np.ndarray] = deque(maxlen=maxlen)
+        self.last_strike: float | None = None
+        self.pending: list[tuple[float, int, bool]] = []  # (strike time, cycle index, cycle valid)
+
+    def take(self, t0: float, t1: float):
+        t = np.fromiter(self.times, float, len(self.times))
+        keep = (t >= t0) & (t < t1)
+        q = np.array(self.positions)[keep] if keep.any() else np.zeros((0, 0))
+        e = np.array(self.efforts)[keep] if keep.any() else np.zeros((0, 0))
+        # Drop everything before the new cycle start.
+        while self.times and self.times[0] < t1:
+            self.times.popleft()
+            self.positions.popleft()
+            self.efforts.popleft()
+        return t[keep], q, e
+
+
+class PibbAdapterNode(Node):
+    def __init__(self):
+        super().__init__("pibb_adapter")
+        p = self.declare_parameters("", [
+            ("model_file", ""),
+            ("state_file", ""),
+            ("resume", True),
+            ("cost_mode", "tracking"),
+            ("joint_states_topic", "/hexo/joint_states"),
+            ("events_topic", "/hexo/gait_events"),
+            ("weights_topic", "/hexo/promp_weights"),
+            ("report_topic", "/hexo/adaptation"),
+            ("num_rollouts", 50),
+            ("num_steps", 150),
+            ("iterations_per_cycle", 1),
+            ("exploration_scale", 1.0),
+            ("seed", 0),
+            ("max_gap", 0.05),
+            ("torque.update_every", 4),
+            ("torque.reuse", 12),
+        ])
+        par = {x.name: x.value for x in p}
+        if not par["model_file"]:
+            raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
+        if par["cost_mode"] not in ("tracking", "interaction_torque"):
+            raise ValueError(f"cost_mode must be 'tracking' or 'interaction_torque', got {par['cost_mode']!r}")
+        self.model = promp_io.load(par["model_file"])
+        self.cost_mode = par["cost_mode"]
+        self.state_file = par["state_file"]
+        self.joints = list(self.model.joint_names)
+        n = self.model.num_basis
+        self.config = AdapterConfig(num_steps=par["num_steps"], iterations_per_cycle=par["iterations_per_cycle"],
+                                    exploration_scale=par["exploration_scale"], max_gap=par["max_gap"],
+                                    pibb=PIBBConfig(num_rollouts=par["num_rollouts"], exploration="adapt",
+                                                    adaptation_rate=0.5, covariance_floor=1e-6))
+        self.adapters: dict[str, LegAdapter] = {}
+        self.torque: dict[str, TorqueCostAdapter] = {}
+        self.leg_joints: dict[str, list[str]] = {}
+        self.leg_index: dict[str, np.ndarray] = {}
+        rng = np.random.SeedSequence(int(par["seed"])).spawn(len(LEGS))
+        for leg, seed in zip(LEGS, rng):
+            names = [j for j in self.joints if leg_of(j) == leg]
+            if not names:
+                continue
+            idx = np.array([self.joints.index(j) for j in names])
+            flat = (idx[:, None] * n + np.arange(n)).reshape(-1)
+            mean, cov = self.model.mean_w[flat], self.model.cov_w[np.ix_(flat, flat)]
+            self.adapters[leg] = LegAdapter(leg, names, self.model.basis, mean, cov, self.config,
+                                            rng=np.random.default_rng(seed))
+            self.torque[leg] = TorqueCostAdapter(mean, cov, TorqueAdapterConfig(
+                update_every=par["torque.update_every"], reuse=par["torque.reuse"]),
+                rng=np.random.default_rng(seed.spawn(1)[0]))
+            self.leg_joints[leg] = names
+            self.leg_index[leg] = idx
+        self.resumed = False
+        if self.state_file and par["resume"] and os.path.exists(self.state_file):
+            load_adapter_state(self.state_file, self.adapters)        # raises AdapterStateError
+            self.resumed = True
+            self.get_logger().info(f"resumed from {self.state_file}: " + ", ".join(
+                f"{leg} {a.updates} updates" for leg, a in self.adapters.items()))
+        self.buffers = {leg: _LegBuffer() for leg in self.adapters}
+        self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0}
+        self.last_refusal = ""
+        self.version = sum(a.updates for a in self.adapters.values())
+        self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], RELIABLE)
+        self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], RELIABLE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.create_subscription(JointState, par["joint_states_topic"], self.on_joints, qos_profile_sensor_data)
+        self.create_subscription(GaitEvent, par["events_topic"], self.on_event, RELIABLE)
+        self.create_timer(1.0, self.on_diagnostics)
+        if self.resumed:
+            for leg in self.adapters:              # make the generator use the resumed weights
+                self.publish_weights(leg, self.adapters[leg].weights)
+
+    # ------------------------------------------------------------------ inputs
+    def on_joints(self, msg: JointState) -> None:
+        t = to_sec(msg.header.stamp)
+        names = list(msg.name)
+        try:
+            order = [names.index(j) for j in self.joints]
+        except ValueError:
+            self.get_logger().warn(f"joint state without all joints {self.joints}: {names}", throttle_duration_sec=5.0)
+            return
+        pos = np.asarray(msg.position, dtype=float)
+        eff = np.asarray(msg.effort, dtype=float) if len(msg.effort) == len(names) else np.full(len(names), np.nan)
+        self.counters["samples"] += 1
+        for leg, buf in self.buffers.items():
+            idx = [order[i] for i in self.leg_index[leg]]
+            buf.times.append(t)
+            buf.positions.append(pos[idx])
+            buf.efforts.append(eff[idx])
+            self._process_pending(leg, t)
+
+    def on_event(self, msg: GaitEvent) -> None:
+        if msg.type != GaitEvent.HEEL_STRIKE or not msg.accepted or msg.leg not in self.buffers:
+            self.counters["events_ignored"] += 1
+            return
+        buf = self.buffers[msg.leg]
+        buf.pending.append((to_sec(msg.event_time), int(msg.cycle_index), bool(msg.cycle_valid)))
+        self._process_pending(msg.leg, buf.times[-1] if buf.times else -np.inf)
+
+    def _process_pending(self, leg: str, latest: float) -> None:
+        """Close the cycles of queued heel strikes once joint data up to the strike has arrived."""
+        buf = self.buffers[leg]
+        while buf.pending and latest >= buf.pending[0][0]:
+            strike, cycle_index, cycle_valid = buf.pending.pop(0)
+            if buf.last_strike is not None and strike <= buf.last_strike:
+                self.counters["events_ignored"] += 1            # duplicate or out of order
+                continue
+            t, q, e = buf.take(buf.last_strike if buf.last_strike is not None else np.inf, strike)
+            t0, buf.last_strike = buf.last_strike, strike
+            if t0 is None:                                      # the first strike only opens a cycle
+                continue
+            if not cycle_valid:
+                self.counters["cycles_refused"] += 1
+                self.last_refusal = f"{leg} cycle {cycle_index}: the gait-phase node marked it invalid"
+                continue
+            self._finish_cycle(leg, t, q, e, t0, strike, cycle_index)
+
+    # ------------------------------------------------------------------ the update
+    def _finish_cycle(self, leg, t, q, e, t0, t1, cycle_index) -> None:
+        adapter = self.adapters[leg]
+        if self.cost_mode == "interaction_torque":
+            self._torque_cycle(leg, e, t, t0, t1, cycle_index)
+            return
+        try:
+            res = adapter.update_on_cycle(t, q, t0, t1, cycle_index=cycle_index)
+        except CycleRejected as why:
+            self.counters["cycles_refused"] += 1
+            self.last_refusal = f"{leg} cycle {cycle_index}: {why}"
+            self.get_logger().warn(f"refused {self.last_refusal}")
+            return
+        self.counters["updates"] += 1
+        self.publish_weights(leg, res.weights)
+        trust = float(self.model.mahalanobis(self._full(leg, res.weights)))
+        self.publish_report(leg, res.update_index, cycle_index, res.cost_before, res.cost_after,
+                            res.update_time, res.converged, res.num_rollouts, res.num_steps, trust)
+        self.persist()
+
+    def _torque_cycle(self, leg, e, t, t0, t1, cycle_index) -> None:
+        adapter = self.torque[leg]
+        try:
+            validate_cycle(t, e, self.config, t0, t1)
+            cost = TorqueCostAdapter.cycle_cost(e)
+        except (CycleRejected, ValueError) as why:
+            self.counters["cycles_refused"] += 1
+            self.last_refusal = f"{leg} cycle {cycle_index}: {why}"
+            self.get_logger().warn(f"refused {self.last_refusal}")
+            return
+        start = time.perf_counter()
+        updated = adapter.record_cost(cost)
+        executing = adapter.next_weights()
+        elapsed = time.perf_counter() - start
+        self.counters["updates"] += int(updated)
+        self.publish_weights(leg, executing)
+        rms = np.full(len(self.leg_joints[leg]), np.sqrt(cost / max(1, len(self.leg_joints[leg]))))
+        self.publish_report(leg, adapter.updates, cycle_index, rms, rms, elapsed, False, 1, t.size,
+                            float(self.model.mahalanobis(self._full(leg, adapter.mean))))
+
+    def _full(self, leg: str, leg_weights: np.ndarray) -> np.ndarray:
+        """The model's full weight vector with this leg's blocks replaced (others at their means)."""
+        n = self.model.num_basis
+        w = self.model.mean_w.copy()
+        for k, j in enumerate(self.leg_index[leg]):
+            w[j * n:(j + 1) * n] = leg_weights[k * n:(k + 1) * n]
+        return w
+
+    # ------------------------------------------------------------------ outputs
+    def publish_weights(self, leg: str, weights: np.ndarray) -> None:
+        self.version += 1
+        msg = ProMPWeights()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.leg = leg
+        msg.joint_names = self.leg_joints[leg]
+        msg.num_basis = self.model.num_basis
+        msg.basis_width = float(self.model.basis.width)
+        msg.mean = np.asarray(weights, dtype=float).tolist()
+        msg.update_count = self.adapters[leg].updates
+        msg.version = self.version
+        self.pub_w.publish(msg)
+
+    def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust):
+        r = AdaptationReport()
+        r.header.stamp = self.get_clock().now().to_msg()
+        r.leg, r.update_index, r.cycle_index = leg, int(update_index), int(cycle_index)
+        r.joint_names = self.leg_joints[leg]
+        r.cost_before, r.cost_after = [float(x) for x in before], [float(x) for x in after]
+        r.total_cost_before = float(np.sqrt(np.mean(np.square(before))))
+        r.total_cost_after = float(np.sqrt(np.mean(np.square(after))))
+        r.num_rollouts, r.num_steps = int(k), int(e)
+        r.update_time, r.trust_distance, r.converged = float(elapsed), trust, bool(converged)
+        r.cost_mode = self.cost_mode
+        self.pub_report.publish(r)
+
+    def persist(self) -> None:
+        if self.state_file:
+            save_adapter_state(self.state_file, self.adapters, extra={"model_file": self.get_parameter("model_file").value})
+
+    def on_diagnostics(self) -> None:
+        level = DiagnosticStatus.WARN if self.counters["cycles_refused"] else DiagnosticStatus.OK
+        values = {**self.counters, "state_file": self.state_file or "(not persisted)", "resumed": self.resumed,
+                  "last_refusal": self.last_refusal,
+                  **{f"{leg}.updates": a.updates for leg, a in self.adapters.items()}}
+        self.pub_diag.publish(diagnostic(self, "hexo_motion: pibb_adapter", level,
+                                         self.last_refusal or "ok", values))
+
+    def close(self) -> None:
+        if self.counters["updates"]:
+            self.persist()
+
+
+def main(args=None):
+    raise SystemExit(spin_node(PibbAdapterNode, args))

@@ -1,0 +1,42 @@
+"""Launch the HEXO motion graph on a real Jazzy install: `ros2 launch hexo_motion hexo_graph.launch.py
+model_file:=/path/model.json [state_file:=...] [channel:=can0] [use_sim:=false]`.
+
+Starts the CAN bridge (SocketCAN), gait phase, ProMP generator, PI^BB adapter and the MCAP recorder
+with config/hexo_motion.yaml; `use_sim:=true` adds the simulated exoskeleton on the same bus.
+(`ros2 launch` is not installable on the development machine; this file is for real installs and
+is checked by a test that loads it without launch_ros when that is unavailable.)
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    params = os.path.join(get_package_share_directory("hexo_motion"), "config", "hexo_motion.yaml")
+    model = LaunchConfiguration("model_file")
+    state = LaunchConfiguration("state_file")
+    channel = LaunchConfiguration("channel")
+    use_sim = LaunchConfiguration("use_sim")
+    return LaunchDescription([
+        DeclareLaunchArgument("model_file", description="ProMP model written by hexo-learn"),
+        DeclareLaunchArgument("state_file", default_value="", description="persisted PI^BB state"),
+        DeclareLaunchArgument("channel", default_value="can0", description="SocketCAN interface"),
+        DeclareLaunchArgument("use_sim", default_value="false", description="also start the simulator"),
+        DeclareLaunchArgument("record_dir", default_value="hexo_bag", description="MCAP output folder"),
+        Node(package="hexo_sim_node", executable="sim", name="hexo_sim", condition=IfCondition(use_sim),
+             parameters=[{"interface": "socketcan", "channel": channel}]),
+        Node(package="hexo_can_bridge", executable="can_bridge", name="can_bridge",
+             parameters=[{"interface": "socketcan", "channel": channel}]),
+        Node(package="hexo_motion", executable="gait_phase", name="gait_phase", parameters=[params]),
+        Node(package="hexo_motion", executable="promp_generator", name="promp_generator",
+             parameters=[params, {"model_file": model}]),
+        Node(package="hexo_motion", executable="pibb_adapter", name="pibb_adapter",
+             parameters=[params, {"model_file": model, "state_file": state}]),
+        Node(package="hexo_motion", executable="recorder", name="recorder",
+             arguments=["--output", LaunchConfiguration("record_dir")]),
+    ])
