@@ -143,7 +143,7 @@ class BridgeCore:
         try:
             d = self.p.decode(msg.arbitration_id, msg.data, msg.is_extended_id)
         except FrameError as exc:
-            self.health.on_reject(exc.kind, msg.arbitration_id, str(exc))
+            self.health.on_reject(exc.kind, msg.arbitration_id, str(exc), msg.is_extended_id)
             return
         self.health.on_frame(d.name, d.counter, now)
         handler = self._handlers.get(d.name)

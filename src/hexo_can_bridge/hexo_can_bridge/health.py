@@ -112,7 +112,7 @@ class HealthMonitor:
         self.frames = {s.name: FrameStats() for s in protocol.received_frames()}
         self.expected = tuple(s.name for s in protocol.received_frames() if s.send_type == "Cyclic")
         self.errors: collections.Counter = collections.Counter()  # kind -> count
-        self.unknown_ids: collections.Counter = collections.Counter()  # CAN ID -> count
+        self.unknown_ids: collections.Counter = collections.Counter()  # "0x7FF" / "0x00000110x" (extended) -> count
         self.error_frames = 0
         self.remote_frames = 0
         self.foreign_commands = 0  # frames of the HLC's own IDs seen on the bus (second controller?)
@@ -143,11 +143,11 @@ class HealthMonitor:
         if self.bus_state == "bus_off":  # traffic flows again: the controller recovered
             self.bus_state = "active"
 
-    def on_reject(self, kind: str, frame_id: int, text: str) -> None:
+    def on_reject(self, kind: str, frame_id: int, text: str, is_extended_id: bool = False) -> None:
         with self._lock:
             self.errors[kind] += 1
             if kind == "unknown_id":
-                self.unknown_ids[frame_id] += 1
+                self.unknown_ids[f"0x{frame_id:08X}x" if is_extended_id else f"0x{frame_id:03X}"] += 1
             else:
                 spec = self.protocol.spec_by_id(frame_id)
                 if spec is not None and spec.name in self.frames:
@@ -247,7 +247,7 @@ class HealthMonitor:
             ("error_frames", str(self.error_frames)),
             ("remote_frames", str(self.remote_frames)),
             ("foreign_command_frames", str(self.foreign_commands)),
-            ("unknown_ids", ", ".join(f"0x{k:X}:{v}" for k, v in sorted(unknown.items())) or "none"),
+            ("unknown_ids", ", ".join(f"{k}:{v}" for k, v in sorted(unknown.items())) or "none"),
             ("stale_frames", ", ".join(sorted(stale)) or "none"),
             ("last_error", last_error or "none"),
         ] + [(f"rejected_{k}", str(v)) for k, v in sorted(errors.items())]
