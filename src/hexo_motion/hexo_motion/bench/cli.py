@@ -1,0 +1,63 @@
+"""hexo-bench: `hexo-bench paper --out DIR [--quick]` and `hexo-bench pibb [--json]`."""
+from __future__ import annotations
+
+import os
+
+# Small matrices: BLAS threads only add contention on a shared machine. Must be set before numpy
+# is imported (it has no effect when the caller already imported numpy, e.g. inside pytest).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+
+
+def _paper(args) -> int:
+    from .paper import PaperConfig, run
+    cfg = PaperConfig.quick() if args.quick else PaperConfig()
+    if args.seeds:
+        cfg.seeds = args.seeds
+    if args.updates:
+        cfg.updates = args.updates
+    res = run(args.out, cfg, figures=not args.no_figures)
+    print(f"wrote {res['report']} in {res['seconds']:.1f} s")
+    return 0
+
+
+def _pibb(args) -> int:
+    from .pibb_timing import format_text, run
+    res = run(num_joints=args.joints, num_basis=args.basis, num_steps=args.steps, rollouts=args.rollouts,
+              repeats=args.repeats, warmup=min(100, args.repeats))
+    print(json.dumps(res, indent=2) if args.json else format_text(res))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="hexo-bench", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("paper", help="reproduce the paper's simulations: report.md, CSVs, PNGs")
+    p.add_argument("--out", required=True, help="output directory (created)")
+    p.add_argument("--quick", action="store_true", help="tiny configuration (smoke test, seconds)")
+    p.add_argument("--seeds", type=int, default=0, help="override the number of seeds")
+    p.add_argument("--updates", type=int, default=0, help="override the number of updates")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_paper)
+    q = sub.add_parser("pibb", help="time one PI^BB update for 4 joints (and DMP-PI^2 for comparison)")
+    q.add_argument("--json", action="store_true", help="print JSON instead of text")
+    q.add_argument("--repeats", type=int, default=2000)
+    q.add_argument("--joints", type=int, default=4)
+    q.add_argument("--basis", type=int, default=10)
+    q.add_argument("--steps", type=int, default=150)
+    q.add_argument("--rollouts", type=int, default=50)
+    q.set_defaults(func=_pibb)
+    args = ap.parse_args(argv)
+    if getattr(args, "repeats", 1) is not None and getattr(args, "repeats", 1) < 1:
+        ap.error("--repeats must be >= 1")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
