@@ -82,7 +82,7 @@ def test_open_retries_with_exponential_backoff_then_reads():
 
 def test_receive_error_closes_and_reopens_and_backoff_resets_after_a_frame():
     first = FlakyBus([_frame(1), _frame(2)], fail_after=2)
-    second = FlakyBus([_frame(3)], fail_after=5)
+    second = FlakyBus([_frame(3)], fail_after=10_000)
     factory = Factory(0, [first, second])
     logs = []
     io = BusIO("fake", "x", backoff_initial=0.05, bus_factory=factory, clock=clock, sleep=clock.sleep,
