@@ -155,3 +155,11 @@ def test_corrupted_and_missing_files(model, tmp_path):
     binary.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(ModelFileError, match="binary.json"):
         promp_io.load(binary)
+
+
+def test_numpy_scalars_in_a_model_still_save(tmp_path):
+    m = ProMP(["hip"], np.int64(5), np.float64(0.5), num_demos=np.int64(3),
+              metadata={"speed": np.float32(1.25), "bags": (tmp_path / "a.mcap",)})
+    loaded = promp_io.load(promp_io.save(m, tmp_path / "m.json"))
+    assert (loaded.num_basis, loaded.width, loaded.num_demos) == (5, 0.5, 3)
+    assert loaded.metadata == {"speed": 1.25, "bags": [str(tmp_path / "a.mcap")]}

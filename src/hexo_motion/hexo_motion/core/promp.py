@@ -79,10 +79,13 @@ def default_width(num_basis: int) -> float:
     Too narrow bumps make the normalised basis a staircase, too wide ones an ill-conditioned
     regression that the ridge then flattens.
     """
-    n = int(num_basis)
-    if n < 1:
+    return 25.0 / _check_num_basis(num_basis) ** 2
+
+
+def _check_num_basis(num_basis) -> int:
+    if isinstance(num_basis, bool) or int(num_basis) != num_basis or num_basis < 1:
         raise ValueError(f"num_basis must be a positive integer, got {num_basis!r}")
-    return 25.0 / n ** 2
+    return int(num_basis)
 
 
 DEFAULT_NUM_BASIS = 10
@@ -182,8 +185,9 @@ class ProMP:
         if len(set(names)) != len(names):
             raise ValueError(f"joint names must be unique, got {list(names)}")
         self.joint_names = names
+        num_basis = _check_num_basis(num_basis)
         width = default_width(num_basis) if width is None else width
-        self.basis = VonMisesBasis(int(num_basis), float(width))
+        self.basis = VonMisesBasis(num_basis, float(width))
         if not np.isfinite(ridge) or ridge < 0.0:
             raise ValueError(f"ridge must be a finite non-negative number, got {ridge!r}")
         self.ridge = float(ridge)
@@ -288,8 +292,9 @@ class ProMP:
             raise ValueError(f"cov_shrinkage must be 'auto' or a number in [0, 1], got {cov_shrinkage!r}")
         if not np.isfinite(min_variance) or min_variance <= 0.0:
             raise ValueError(f"min_variance must be a positive number, got {min_variance!r}")
+        num_basis = _check_num_basis(num_basis)
         width = default_width(num_basis) if width is None else width
-        basis = VonMisesBasis(int(num_basis), float(width))
+        basis = VonMisesBasis(num_basis, float(width))
         J, N = len(names), basis.num_basis
         weights = np.empty((len(demos), J * N))
         sq_residual = np.zeros(J)
