@@ -187,10 +187,13 @@ class Rosbag2McapWriter:
 
     def write_message(self, topic: str, msg, log_time_ns: int, publish_time_ns: int | None = None,
                       sequence: int = 0) -> None:
-        """Serialize an rclpy message with rclpy's CDR and append it."""
+        """Serialize an rclpy message with rclpy's CDR (trimmed to its exact length) and append it."""
         from rclpy.serialization import serialize_message
 
-        self.write(topic, serialize_message(msg), log_time_ns, publish_time_ns, sequence)
+        from .cdr import trim_serialized
+
+        data = trim_serialized(msg, serialize_message(msg))
+        self.write(topic, data, log_time_ns, publish_time_ns, sequence)
 
     def close(self) -> None:
         """Finish the open file (final metadata record, summary, fsync), then metadata.yaml."""

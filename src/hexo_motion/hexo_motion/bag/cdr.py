@@ -1,0 +1,84 @@
+"""Exact CDR length of an rclpy message, to store what DDS would have carried.
+
+``rclpy.serialization.serialize_message`` (rmw_fastrtps, Jazzy) returns a buffer whose length is
+Fast CDR's *estimated* size: up to several bytes of uninitialized memory trail the real payload
+(e.g. an empty 4-joint JointState effort sequence adds 4). Over DDS only the real payload travels,
+so ``ros2 bag record`` stores exact lengths, and strict readers (rosbags allows at most 3 bytes
+of final padding) reject the padded form. The writer therefore trims serialized messages to the
+length computed here from the message's rosidl slot types (classic little-endian CDR, XCDR1 as
+used by ROS 2: primitives aligned to their size up to 8, strings/sequences prefixed by a
+4-aligned uint32, offsets counted after the 4-byte encapsulation header).
+"""
+from __future__ import annotations
+
+_PRIMITIVE_SIZE = {
+    "boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1,
+    "uint16": 2, "int16": 2, "wchar": 2,
+    "uint32": 4, "int32": 4, "float": 4,
+    "uint64": 8, "int64": 8, "double": 8, "long double": 16,
+}
+
+
+class UnsupportedTypeError(TypeError):
+    """A slot type this size walker does not model (the caller keeps the untrimmed bytes)."""
+
+
+def _align(pos: int, size: int) -> int:
+    a = min(size, 8)
+    return (pos + a - 1) // a * a
+
+
+def _value_size(pos: int, slot_type, value) -> int:
+    cls = type(slot_type).__name__
+    if cls == "BasicType":
+        size = _PRIMITIVE_SIZE[slot_type.typename]
+        return _align(pos, size) + size
+    if cls in ("UnboundedString", "BoundedString"):
+        pos = _align(pos, 4) + 4
+        return pos + len(value.encode("utf-8")) + 1
+    if cls == "NamespacedType":
+        return message_end(pos, value)
+    if cls == "Array":
+        return _elements(pos, slot_type.value_type, value)
+    if cls in ("UnboundedSequence", "BoundedSequence"):
+        pos = _align(pos, 4) + 4
+        return _elements(pos, slot_type.value_type, value)
+    raise UnsupportedTypeError(f"CDR size of {cls} is not modelled")
+
+
+def _elements(pos: int, value_type, values) -> int:
+    if type(value_type).__name__ == "BasicType":
+        size = _PRIMITIVE_SIZE[value_type.typename]
+        n = len(values)
+        return _align(pos, size) + n * size if n else pos
+    for v in values:
+        pos = _value_size(pos, value_type, v)
+    return pos
+
+
+def message_end(pos: int, msg) -> int:
+    """Offset (relative to the CDR body) just after ``msg`` serialized at ``pos``."""
+    slots = msg.__slots__
+    types = msg.SLOT_TYPES
+    for name, slot_type in zip(slots, types):
+        if name == "_check_fields":
+            continue
+        pos = _value_size(pos, slot_type, getattr(msg, name))
+    return pos
+
+
+def exact_serialized_length(msg) -> int:
+    """Bytes of the CDR payload including the 4-byte encapsulation header."""
+    fields = msg.get_fields_and_field_types()
+    if not fields:  # an empty struct is serialized as one dummy uint8
+        return 4 + 1
+    return 4 + message_end(0, msg)
+
+
+def trim_serialized(msg, data: bytes) -> bytes:
+    """``data`` cut to the exact CDR length of ``msg`` (unchanged if it cannot be computed)."""
+    try:
+        n = exact_serialized_length(msg)
+    except (UnsupportedTypeError, KeyError, AttributeError):
+        return data
+    return data[:n] if 4 < n <= len(data) else data

@@ -1,0 +1,80 @@
+"""Write a bag with std + hexo_msgs types; read every message back with two independent readers.
+
+rosbags (its own CDR deserializer, types registered from the bag's ros2msg schema text) and
+mcap_ros2 (another independent ros2msg parser + CDR decoder) must both return exactly what was
+written, field by field and timestamp by timestamp; our reader must agree too.
+"""
+import pathlib
+
+import pytest
+
+from bagtest_util import assert_same, make_messages, ros_or_skip, to_plain
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    ros_or_skip()
+    from hexo_motion.bag import Rosbag2McapWriter
+
+    msgs = make_messages()
+    bag = tmp_path_factory.mktemp("rt") / "roundtrip"
+    with Rosbag2McapWriter(bag, chunk_size=4096) as w:
+        for topic, type_name, _m, _t, _p in msgs:
+            w.add_topic(topic, type_name)
+        for topic, _type, m, t, p in msgs:
+            w.write_message(topic, m, t, p)
+    return bag, msgs
+
+
+def test_rosbags_reads_every_message_and_timestamp(written):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag, msgs = written
+    got = []
+    # EMPTY typestore: every type, ours included, comes from the schema text in the bag.
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for conn, timestamp, raw in reader.messages(connections=reader.connections):
+            got.append((conn.topic, timestamp, reader.deserialize(raw, conn.msgtype)))
+    assert types == {t: ty for t, ty, *_ in msgs}
+    assert len(got) == len(msgs)
+    for (topic, _ty, m, t, _p), (gtopic, gt, gm) in zip(msgs, got):
+        assert (gtopic, gt) == (topic, t)
+        assert_same(to_plain(m), to_plain(gm), topic)
+
+
+def test_mcap_ros2_decodes_every_message_and_both_times(written):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag, msgs = written
+    files = sorted(pathlib.Path(bag).glob("*.mcap"))
+    got = []
+    for f in files:
+        with open(f, "rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            assert reader.get_header().profile == "ros2"
+            for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+                assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+                got.append((channel.topic, schema.name, message.log_time, message.publish_time, decoded))
+    assert len(got) == len(msgs)
+    for (topic, ty, m, t, p), (gtopic, gty, gt, gp, gm) in zip(msgs, got):
+        assert (gtopic, gty, gt, gp) == (topic, ty, t, p)
+        assert_same(to_plain(m), to_plain(gm), topic)
+
+
+def test_our_reader_deserializes_to_equal_rclpy_messages(written):
+    from hexo_motion.bag import BagReader
+
+    bag, msgs = written
+    reader = BagReader(bag)
+    got = list(reader.typed_messages())
+    assert [(g.topic, g.log_time, g.publish_time) for g, _ in got] == [(t, tt, p) for t, _, _, tt, p in msgs]
+    for (_t, _ty, m, _tt, _p), (_g, typed) in zip(msgs, got):
+        assert typed == m
+    counts = {name: info.message_count for name, info in reader.topics().items()}
+    expected = {}
+    for topic, *_ in msgs:
+        expected[topic] = expected.get(topic, 0) + 1
+    assert counts == expected
