@@ -131,7 +131,9 @@ class LegAdapter:
         self.joint_names = list(joint_names)
         self.basis = basis
         self.config = config or AdapterConfig()
+        # + floor * I: PI^BB's covariance adaptation keeps Sigma above its floor only if it starts there.
         cov = np.asarray(exploration_cov, dtype=float) * self.config.exploration_scale
+        cov = cov + self.config.pibb.covariance_floor * np.eye(cov.shape[0])
         self.optimizer = PIBB(mean, cov, self.config.pibb, rng=rng)
         self.cycle_index = 0
         self.history: list[dict] = []

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .pibb import apply_covariance_floor, cost_probabilities
+from .pibb import cost_probabilities
 
 
 @dataclass
@@ -51,7 +51,8 @@ class TorqueCostAdapter:
     def __init__(self, mean, exploration_cov, config: TorqueAdapterConfig | None = None, rng=None):
         self.config = config or TorqueAdapterConfig()
         self.mean = np.array(mean, dtype=float).reshape(-1)
-        self.cov = np.asarray(exploration_cov, dtype=float) * self.config.exploration_scale
+        self.cov = (np.asarray(exploration_cov, dtype=float) * self.config.exploration_scale
+                    + self.config.covariance_floor * np.eye(self.mean.size))
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.rollouts: deque[TorqueRollout] = deque(maxlen=self.config.reuse)
         self.executing = self.mean.copy()           # first cycle: the unperturbed mean (baseline)
@@ -78,7 +79,9 @@ class TorqueCostAdapter:
         eps = np.stack([r.weights for r in self.rollouts]) - self.mean
         p = cost_probabilities(costs, "eliteness", self.config.eliteness)
         self.mean = self.mean + p @ eps
-        self.cov = apply_covariance_floor(self.cov * self.config.covariance_decay ** 2, self.config.covariance_floor)
+        # Decay toward the floor: d^2 Sigma + (1 - d^2) floor I stays >= floor once Sigma is.
+        d2 = self.config.covariance_decay ** 2
+        self.cov = d2 * self.cov + (1.0 - d2) * self.config.covariance_floor * np.eye(self.mean.size)
         self.updates += 1
         return True
 
