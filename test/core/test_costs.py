@@ -79,3 +79,16 @@ def test_task_total_costs_fast_path_equals_direct_sum():
     np.testing.assert_allclose(task.total_costs(q), direct, rtol=1e-7)
     np.testing.assert_allclose(task.step_costs(q).sum(axis=1), direct, rtol=1e-12)
     assert task.rmse(q[0]) == pytest.approx(np.sqrt(direct[0] / 600))
+
+
+def test_task_control_cost_option_adds_weighted_per_step_cost():
+    rng = np.random.default_rng(4)
+    g = rng.uniform(0.1, 1.0, (6, 3))
+    theta, eps = rng.standard_normal(6), rng.standard_normal((4, 6))
+    qd = rng.standard_normal((2, 6))
+    q = rng.standard_normal((4, 2, 6))
+    plain = TrackingTask(qd).step_costs(q)
+    weighted = TrackingTask(qd, control_weight=0.2).step_costs(q, theta, eps, g)
+    np.testing.assert_allclose(weighted, plain + 0.2 * control_cost(theta, eps, g, per_step=True))
+    with pytest.raises(ValueError, match="needs theta"):
+        TrackingTask(qd, control_weight=0.2).step_costs(q)

@@ -70,3 +70,12 @@ def test_bad_demo_rejected():
         RhythmicDMP(5).fit(np.array([0.0, np.nan, 1.0, 2.0]))
     with pytest.raises(ValueError, match="NaN"):
         DMPPolicy.from_trajectory([0.0, 1.0, np.inf])
+
+
+def test_promp_policy_from_learnt_promp_reproduces_its_mean():
+    from hexo_motion.core.promp import ProMP
+    z = phase_grid(80)
+    demos = [np.stack([np.sin(2 * np.pi * z) * a, np.cos(2 * np.pi * z) * a], axis=1) for a in (0.9, 1.0, 1.1)]
+    promp = ProMP.fit(demos, ["hip", "knee"], num_basis=8)
+    pol = ProMPPolicy.from_promp(promp, 80)
+    np.testing.assert_allclose(pol.trajectory(promp.mean_w).T, promp.mean_trajectory(z), atol=1e-12)

@@ -90,6 +90,11 @@ class ProMPPolicy(_LinearPolicy):
         w = fit_weights(phase_grid(v.shape[1]), v.T, basis, ridge)
         return cls(basis, v.shape[0], v.shape[1], w)
 
+    @classmethod
+    def from_promp(cls, promp, num_steps: int = 150):
+        """The policy of a learnt :class:`~hexo_motion.core.promp.ProMP`: its basis, its mean weights."""
+        return cls(promp.basis, promp.num_joints, num_steps, promp.mean_w)
+
     def rollouts(self, params) -> np.ndarray:
         p = self._check_params(params)
         k = p.shape[0]
