@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger
 
 from .bus_io import BusIO
 from .core import BridgeCore
+from .health import ThrottledLog
 from .protocol import Protocol
 
 RELIABLE_LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -152,8 +153,9 @@ class CanBridgeNode(Node):
 
         self.protocol = Protocol.load(dbc or None, mapping or None)
         log = self.get_logger()
+        bus_log = ThrottledLog(log.warning)  # a vanished interface must not flood the log
         self.io = BusIO(self.interface, self.channel, rcvbuf_bytes=rcvbuf, backoff_initial=b0, backoff_max=bmax,
-                        log=lambda key, text: log.warning(text))
+                        log=lambda key, text: bus_log("bus_" + key, text))
         self.sink = RosSink(self, self.protocol)
         self.core = BridgeCore(self.protocol, self.sink, self.io.send, stale_timeout=stale, watchdog_timeout=wd,
                                latch_safe_stop=latch, log=log.warning)
