@@ -12,6 +12,7 @@ os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"
 os.environ.setdefault("ROS_DOMAIN_ID", str((os.getpid() % 200) + 10))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # small matrices: threading only costs (see tools/env.sh)
 
 
 @pytest.fixture(scope="session")

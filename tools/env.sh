@@ -20,4 +20,7 @@ export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-SHM}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 200) + 10 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
+# One BLAS thread: our matrices are small (<= 200x200), where OpenBLAS threading on this 2-core
+# machine costs 100x (measured: np.linalg.solve 110x110 15-140 ms threaded, 0.14 ms single).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 unset _hexo_root _pyver

@@ -185,7 +185,10 @@ class LegAdapter:
     def update_on_cycle(self, times, q, t_start: float, t_end: float, cycle_index: int | None = None) -> AdaptationResult:
         """Validate, resample (heel strike at t_start, next at t_end) and update. Raises CycleRejected."""
         validate_cycle(times, q, self.config, t_start, t_end)
-        z = phase_from_times(times, t_start, t_end)
+        try:
+            z = phase_from_times(times, t_start, t_end)
+        except ValueError as err:            # e.g. a sample on the closing heel strike
+            raise CycleRejected(str(err)) from None
         return self.update_on_resampled(resample_cycle(q, self.config.num_steps, phase=z), cycle_index)
 
     # ------------------------------------------------------------------ persistence
