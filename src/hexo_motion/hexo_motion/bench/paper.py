@@ -426,7 +426,10 @@ def _markdown(cfg, rep, ada, tim, figs, elapsed) -> str:
           "| N | RMSE h = 2.5 N | best h | RMSE at best h |", "|---|---|---|---|"]
     for r in rep["dmp"]:
         L.append(f"| {r['N']} | {r['rmse_default_h']:.4f} | {r['best_h']:.1f} | {r['rmse_best_h']:.4f} |")
-    L += ["", "## b) Adaptation Eq. 17 -> Eq. 18 (Fig. 4, 5)", "",
+    L += ["", "Where the best DMP width sits at the narrow end of the grid (large h), the kernels barely "
+          "overlap and the forcing term is close to piecewise constant: LWR then approaches sample "
+          "interpolation, which needs N comparable to E.", "",
+          "## b) Adaptation Eq. 17 -> Eq. 18 (Fig. 4, 5)", "",
           f"Same initial exploration for all methods: {TRAJ_EXPLORATION_STD} rad per-step std in trajectory space "
           "(sigma_w below in parameter units). PI^BB: covariance adaptation (rate 0.5), PI^2: decay 0.9; "
           "eliteness h = 10 for both; '/decay' = PI^BB with PI^2's decay schedule (same exploration "

@@ -7,8 +7,9 @@ floor by default, the most expensive rule). The DMP + PI^2 update for the same p
 same N, E, K: ask, DMP rollouts, per-step costs, cost-to-go, per-step probabilities, projection,
 time/basis-weighted average) is measured in the same run and the ratio reported.
 
-Timings are per-update perf_counter deltas after a warm-up, median and 99th percentile in
-microseconds. Run single-threaded (the CLI sets OPENBLAS_NUM_THREADS=1 before numpy loads: for
+Timings are per-update perf_counter deltas after a warm-up, median, 90th and 99th percentile in
+microseconds. On a shared machine the p99 is dominated by the scheduler (other processes' time
+slices, milliseconds), not by the update. Run single-threaded (the CLI sets OPENBLAS_NUM_THREADS=1 before numpy loads: for
 these small matrices BLAS threads only add contention on a shared 2-core machine).
 """
 from __future__ import annotations
@@ -49,7 +50,8 @@ def _time_updates(step, repeats: int, warmup: int) -> np.ndarray:
 
 
 def _summary(us: np.ndarray) -> dict:
-    return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+    return {"median_us": float(np.median(us)), "p90_us": float(np.percentile(us, 90)),
+            "p99_us": float(np.percentile(us, 99)),
             "mean_us": float(us.mean()), "min_us": float(us.min()), "repeats": int(us.size)}
 
 
@@ -105,7 +107,7 @@ def format_text(res: dict) -> str:
     for key, label in (("pibb_adapt", "ProMP + PI^BB (covariance adaptation)"), ("pibb_decay", "ProMP + PI^BB (decay)"),
                        ("dmp_pi2", "DMP + PI^2 (same problem)")):
         s = res[key]
-        lines.append(f"  {label:40s} median {s['median_us']:8.1f} us   p99 {s['p99_us']:8.1f} us")
+        lines.append(f"  {label:40s} median {s['median_us']:8.1f} us   p90 {s['p90_us']:8.1f} us   p99 {s['p99_us']:8.1f} us")
     lines.append(f"  DMP-PI^2 / ProMP-PI^BB median ratio: {res['ratio_dmp_pi2_over_pibb']:.2f}x "
                  f"(dmpbbo's Python updater: ~630 us; target <= 150 us)")
     return "\n".join(lines)

@@ -149,7 +149,10 @@ class TrackingTask:
     control_matrix: np.ndarray | None = None
 
     def __post_init__(self):
-        self.target = _as_joint_rows(self.target)
+        self.target = _as_joint_rows(self.target).copy()
+        self.target.setflags(write=False)              # the cached flat copy below must stay valid
+        self._target_flat = self.target.reshape(-1).copy()
+        self._target_sq = float(self._target_flat @ self._target_flat)
         if not np.isfinite(self.control_weight) or self.control_weight < 0:
             raise ValueError(f"control_weight must be finite and >= 0, got {self.control_weight!r}")
 
@@ -173,9 +176,6 @@ class TrackingTask:
         q = np.asarray(trajectories)
         if q.ndim != 3 or q.shape[1:] != self.target.shape:
             raise ValueError(f"trajectories must be (K, {self.target.shape[0]}, {self.target.shape[1]}), got {q.shape}")
-        if getattr(self, "_target_flat", None) is None:
-            self._target_flat = self.target.reshape(-1).copy()
-            self._target_sq = float(self._target_flat @ self._target_flat)
         qf = q.reshape(q.shape[0], -1)
         s = np.einsum("ij,ij->i", qf, qf)
         s -= 2.0 * (qf @ self._target_flat)
