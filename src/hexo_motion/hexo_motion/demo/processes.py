@@ -1,0 +1,128 @@
+"""Start and stop the graph's nodes as real processes, the way `ros2 run` would.
+
+Each node runs from its ament location (<prefix>/lib/<pkg>/<exe>, found through the ament index),
+with its log in a file, in an environment where DDS stays on this machine (shared-memory
+transport only, a ROS_DOMAIN_ID of this run). Stopping sends SIGINT (what Ctrl-C does: nodes
+finalise bags and state), then SIGTERM, then SIGKILL, each after a grace period.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+from ament_index_python.packages import get_package_prefix
+
+
+def ros_env(domain_id: int | None = None, extra: dict | None = None) -> dict:
+    env = dict(os.environ)
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else env.get("ROS_DOMAIN_ID", (os.getpid() % 200) + 10))
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra or {})
+    return env
+
+
+def executable(package: str, name: str) -> str:
+    path = pathlib.Path(get_package_prefix(package)) / "lib" / package / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{package}/{name} is not installed at {path} (run `make build`)")
+    return str(path)
+
+
+def ros_args(params: dict | None = None, remaps: dict | None = None, name: str | None = None) -> list[str]:
+    """--ros-args -p k:=v ... for a node command line (lists and bools in YAML form)."""
+    out = ["--ros-args"]
+    if name:
+        out += ["-r", f"__node:={name}"]
+    for key, value in (params or {}).items():
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        elif isinstance(value, (list, tuple)):
+            value = "[" + ",".join(str(v) for v in value) + "]"
+        out += ["-p", f"{key}:={value}"]
+    for src, dst in (remaps or {}).items():
+        out += ["-r", f"{src}:={dst}"]
+    return out
+
+
+class NodeProcess:
+    """One running node; `stop()` shuts it down like Ctrl-C and returns its exit code."""
+
+    def __init__(self, cmd: list[str], log_path, env: dict, label: str | None = None):
+        self.label = label or pathlib.Path(cmd[0]).name
+        self.log_path = pathlib.Path(log_path)
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     start_new_session=True)
+
+    @classmethod
+    def node(cls, package: str, exe: str, log_dir, env: dict, params=None, args=(), remaps=None, name=None):
+        cmd = [executable(package, exe), *args, *ros_args(params, remaps, name)]
+        return cls(cmd, pathlib.Path(log_dir) / f"{name or exe}.log", env, label=name or exe)
+
+    @classmethod
+    def module(cls, module: str, log_dir, env: dict, args=(), label=None):
+        cmd = [sys.executable, "-m", module, *args]
+        label = label or module.rsplit(".", 1)[-1]
+        return cls(cmd, pathlib.Path(log_dir) / f"{label}.log", env, label=label)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, grace: float = 10.0) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.proc.poll() is not None:
+                break
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                break
+            if self.wait(grace) is not None:
+                break
+        self._log.close()
+        return self.proc.wait()
+
+    def log_tail(self, lines: int = 20) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+def native_vcan(channel: str = "vcan0") -> bool:
+    """True when this kernel has SocketCAN and `channel` exists (a laptop after `modprobe vcan`)."""
+    if not hasattr(socket, "AF_CAN"):
+        return False
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError:
+        return False
+    try:
+        s.bind((channel,))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def wait_for(predicate, timeout: float, poll: float = 0.05, what: str = "condition") -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(poll)
+    raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")

@@ -1,0 +1,58 @@
+"""The simulated exoskeleton and the CAN bridge in ONE process, on python-can's in-process bus.
+
+python-can's `virtual` interface only connects buses of the same process, so where no SocketCAN
+vcan0 exists (this development machine's kernel has none) the simulator and the bridge share a
+process and a virtual channel; everything else of the graph still runs in its own process over
+DDS. With a vcan0 the demo starts `sim` and `can_bridge` as separate processes instead.
+
+    python -m hexo_motion.demo.sim_host --subject new_speed_change --duration 20 [--rate 1.0]
+        [--mode zero_force] [--seed 0] [--ros-args ...]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import rclpy
+import rclpy.executors
+from rclpy.parameter import Parameter
+
+from hexo_can_bridge.bridge_node import CanBridgeNode
+from hexo_sim_node.sim_node import SimNode
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="sim_host", description=__doc__.splitlines()[0])
+    ap.add_argument("--subject", default="train_1")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mode", default="zero_force", choices=["zero_force", "assist"])
+    ap.add_argument("--duration", type=float, default=0.0, help="simulated seconds (0 = until stopped)")
+    ap.add_argument("--rate", type=float, default=1.0, help="x real time; != 1 publishes /clock (use_sim_time)")
+    ap.add_argument("--channel", default="hexo_demo")
+    args, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    rclpy.init(args=[sys.argv[0], *rest])
+    sim_time = args.rate != 1.0
+    bridge = CanBridgeNode(parameter_overrides=[
+        Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
+        Parameter("use_sim_time", value=sim_time)])
+    sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
+                   "mode": args.mode, "duration": args.duration, "real_time": not sim_time,
+                   "rate": args.rate, "publish_clock": True})
+    executor = rclpy.executors.MultiThreadedExecutor(num_threads=2)
+    executor.add_node(sim)
+    executor.add_node(bridge)
+    try:
+        while rclpy.ok() and not sim.finished.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        for node in (sim, bridge):
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 1 if getattr(sim, "error", None) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
