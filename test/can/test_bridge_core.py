@@ -240,3 +240,47 @@ def test_latched_safe_stop_needs_reset(proto, peer, channel, sink, clock):
     core.watchdog.reset()
     assert core.tick() == "ACTIVE"
     io.close()
+
+
+def test_bus_off_error_frame_is_an_error_until_traffic_resumes(proto, peer, bridge, sink):
+    io, core = bridge
+    _send(peer, 0x20000040, bytes(8), is_error_frame=True, ext=True)  # CAN_ERR_BUSOFF
+    _drain(io, core)
+    assert core.health.bus_state == "bus_off"
+    bus = core.diagnostics(io.info())[0]
+    assert bus.level == 2 and "bus-off" in bus.message
+    fid, data = proto.encode_joint_sensors("left_hip", 0.0, 0.0, 0.0)[0]
+    _send(peer, fid, data)
+    _drain(io, core)
+    assert core.health.bus_state == "active"
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from hexo_can_bridge.protocol import Protocol  # noqa: E402
+
+_PROTO = Protocol.load()  # the shipped config (source tree or installed share)
+
+
+@settings(derandomize=True, max_examples=400, deadline=None)
+@given(frames=st.lists(st.tuples(st.sampled_from([0x110, 0x111, 0x112, 0x113, 0x120, 0x121, 0x122, 0x123,
+                                                  0x130, 0x131, 0x132, 0x150, 0x200, 0x7FF, 0x000]),
+                                 st.binary(min_size=0, max_size=8)), max_size=40))
+def test_arbitrary_payloads_never_crash_and_never_publish_out_of_range(frames):
+    proto = _PROTO
+
+    class Sink:
+        joint_states = []
+        joint_state = joint_states.append
+        imu = wrench = shoes = status = staticmethod(lambda s: None)
+
+    sink = Sink()
+    core = BridgeCore(proto, sink, lambda i, d: True)
+    for fid, data in frames:
+        core.handle(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    handled = sum(core.health.frames[n].count for n in core.health.frames) + sum(core.health.errors.values())
+    assert handled == len(frames)
+    for js in sink.joint_states:
+        for i, j in enumerate(proto.mapping.joints):
+            lo, hi = proto.signal_range(j.encoder.frame, "position")
+            assert lo <= js.position[i] <= hi and all(map(math.isfinite, js.position + js.velocity + js.effort))

@@ -121,3 +121,24 @@ def test_virtual_bus_round_trip(channel):
     io.close()
     assert not io.connected
     peer.shutdown()
+
+
+def test_socketcan_frame_parsing_from_raw_bytes():
+    """Our own recvmsg path (used for SO_RXQ_OVFL) parses struct can_frame like the kernel lays it out."""
+    import socket
+    import struct
+
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    io = BusIO("socketcan", "vcan0")
+    a.send(struct.pack("=IBB2x8s", 0x110, 5, 0, b"\x01\x02\x03\x04\x05\x00\x00\x00"))
+    m = io._recv_socketcan(b, 0.5)
+    assert (m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_error_frame) == (0x110, b"\x01\x02\x03\x04\x05", False, False)
+    a.send(struct.pack("=IBB2x8s", 0x20000040, 8, 0, bytes(8)))  # error frame, bus-off class
+    m = io._recv_socketcan(b, 0.5)
+    assert m.is_error_frame and m.arbitration_id == 0x40
+    a.send(struct.pack("=IBB2x8s", 0x80000000 | 0x1ABCDE, 2, 0, b"\xaa\xbb" + bytes(6)))
+    m = io._recv_socketcan(b, 0.5)
+    assert m.is_extended_id and m.arbitration_id == 0x1ABCDE and bytes(m.data) == b"\xaa\xbb"
+    assert io._recv_socketcan(b, 0.01) is None  # timeout
+    a.close()
+    b.close()
