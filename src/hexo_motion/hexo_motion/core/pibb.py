@@ -20,7 +20,9 @@ Cost -> probability, two choices:
 
 Exploration (Sigma) rules:
   * "fixed"     Sigma unchanged.
-  * "decay"     Sigma <- d^2 Sigma  (d = `decay`), the Stulp & Sigaud schedule.
+  * "decay"     Sigma <- d^2 Sigma  (d = `decay`), the Stulp & Sigaud schedule. No floor, by design:
+                it is a schedule for a finite optimisation (it ends exploring); open-ended online
+                use wants "adapt", whose floor keeps exploration alive.
   * "adapt"     reward-weighted covariance adaptation: Sigma_hat = sum_k P_k eps_k eps_k^T (eps measured
                 from the OLD mean, as in PI^BB/CMA), floored and blended with learning rate
                 a = `adaptation_rate`:
@@ -43,6 +45,7 @@ function for callers (the adapter node) that keep their own state.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -56,10 +59,16 @@ def _check_costs(costs) -> np.ndarray:
     s = np.asarray(costs, dtype=float)
     if s.ndim != 1 or s.size == 0:
         raise ValueError(f"costs must be a non-empty 1-D array (one cost per rollout), got shape {s.shape}")
-    if not np.all(np.isfinite(s)):
+    return s
+
+
+def _cost_range(s: np.ndarray) -> tuple[float, float]:
+    """(min, max); NaN and inf propagate into them, so this is also the finiteness check."""
+    lo, hi = float(s.min()), float(s.max())
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         bad = np.flatnonzero(~np.isfinite(s)).tolist()
         raise ValueError(f"costs must be finite; rollouts {bad} have non-finite cost")
-    return s
+    return lo, hi
 
 
 def softmax_probabilities(costs, gamma: float = 1.0) -> np.ndarray:
@@ -67,8 +76,10 @@ def softmax_probabilities(costs, gamma: float = 1.0) -> np.ndarray:
     s = _check_costs(costs)
     if not np.isfinite(gamma) or gamma <= 0.0:
         raise ValueError(f"softmax temperature gamma must be a finite positive number, got {gamma!r}")
-    p = np.exp(-(s - s.min()) / gamma)
-    return p / p.sum()
+    lo, _ = _cost_range(s)
+    p = np.exp((s - lo) * (-1.0 / gamma))
+    p /= p.sum()
+    return p
 
 
 def eliteness_probabilities(costs, h: float = 10.0) -> np.ndarray:
@@ -76,11 +87,14 @@ def eliteness_probabilities(costs, h: float = 10.0) -> np.ndarray:
     s = _check_costs(costs)
     if not np.isfinite(h) or h < 0.0:
         raise ValueError(f"eliteness h must be a finite non-negative number, got {h!r}")
-    lo, hi = s.min(), s.max()
+    lo, hi = _cost_range(s)
     if hi - lo <= 0.0:
         return np.full(s.shape, 1.0 / s.size)
-    p = np.exp((-h / (hi - lo)) * (s - lo))
-    return p / p.sum()
+    p = s - lo
+    p *= -h / (hi - lo)
+    np.exp(p, out=p)
+    p /= p.sum()
+    return p
 
 
 def cost_probabilities(costs, weighting: str = "eliteness", eliteness: float = 10.0,
