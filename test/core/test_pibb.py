@@ -158,3 +158,10 @@ def test_pibb_lowers_R_on_paper_task_within_10_updates():
     assert r[0] == pytest.approx(0.4985, abs=1e-3)
     assert r[10] < 0.08
     assert np.all(np.isfinite(r))
+
+
+def test_state_with_unknown_config_field_rejected():
+    state = PIBB(np.zeros(2), np.eye(2), PIBBConfig(num_rollouts=5)).state_dict()
+    state["config"]["temperature_schedule"] = "x"
+    with pytest.raises(ValueError, match="unknown config fields"):
+        PIBB.from_state_dict(state)

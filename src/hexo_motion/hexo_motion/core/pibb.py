@@ -46,7 +46,7 @@ function for callers (the adapter node) that keep their own state.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -280,7 +280,12 @@ class PIBB:
         for key in ("mean", "covariance", "updates", "config"):
             if key not in state:
                 raise ValueError(f"PI^BB state is missing the field {key!r}")
-        opt = cls(state["mean"], state["covariance"], PIBBConfig(**state["config"]), rng=rng)
+        cfg = dict(state["config"])
+        cfg.pop("floor_method", None)            # written by an early version; the floor is now exact
+        unknown = sorted(set(cfg) - {f.name for f in fields(PIBBConfig)})
+        if unknown:
+            raise ValueError(f"PI^BB state has unknown config fields {unknown}")
+        opt = cls(state["mean"], state["covariance"], PIBBConfig(**cfg), rng=rng)
         opt.updates = int(state["updates"])
         if "rng" in state and rng is None:
             bg = getattr(np.random, state["rng"]["bit_generator"])()
