@@ -113,3 +113,52 @@ def run_env() -> dict:
 
 def start(cmd) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=run_env())
+
+
+class Listener:
+    """A node spinning in a thread that keeps (topic, arrival monotonic s, message) of its topics."""
+
+    def __init__(self, name, topics):
+        import threading
+        import time
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._time = time
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.got = []
+        for topic, cls, qos in topics:
+            self.node.create_subscription(
+                cls, topic, lambda m, topic=topic: self.got.append((topic, time.monotonic(), m)), qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._running = True
+        self._thread.start()
+
+    def _spin(self):
+        while self._running:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def of(self, topic):
+        return [(t, m) for tp, t, m in self.got if tp == topic]
+
+    def wait_for(self, predicate, timeout=10.0):
+        deadline = self._time.monotonic() + timeout
+        while self._time.monotonic() < deadline:
+            if predicate():
+                return True
+            self._time.sleep(0.05)
+        return predicate()
+
+    def close(self):
+        import rclpy
+
+        self._running = False
+        self._thread.join(2)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)

@@ -195,6 +195,16 @@ def default_bag_name() -> str:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    output = args.output or default_bag_name()
+    try:
+        selector = TopicSelector(args.topics, args.regex, args.exclude, args.exclude_topics,
+                                 args.include_hidden_topics)
+        writer = Rosbag2McapWriter(output, compression=args.compression, chunk_size=args.chunk_size,
+                                   max_bag_size=args.max_bag_size,
+                                   max_bag_duration=args.max_bag_duration)
+    except (OSError, ValueError, re.error) as exc:
+        print(f"[recorder] ERROR: {exc}", file=sys.stderr, flush=True)
+        return 1
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     signals = []
@@ -204,11 +214,6 @@ def main(argv=None) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    output = args.output or default_bag_name()
-    writer = Rosbag2McapWriter(output, compression=args.compression, chunk_size=args.chunk_size,
-                               max_bag_size=args.max_bag_size, max_bag_duration=args.max_bag_duration)
-    selector = TopicSelector(args.topics, args.regex, args.exclude, args.exclude_topics,
-                             args.include_hidden_topics)
     node = RecorderNode(writer, selector, polling_ms=args.polling_interval, qos_depth=args.qos_depth,
                         node_name=args.node_name, use_sim_time=args.use_sim_time)
     executor = SingleThreadedExecutor()

@@ -1,0 +1,137 @@
+"""Recorder end to end: publisher node -> `recorder` subprocess -> SIGINT/SIGTERM -> complete bag.
+
+Every published message must be in the finalized bag, in order and bit-identical (zero loss at a
+moderate rate, reliable QoS), with the publishers' offered QoS and type hash in the metadata, and
+the bag must read with rosbags and mcap_ros2 as well as with ours.
+"""
+import signal
+import subprocess
+import time
+
+import pytest
+
+from bagtest_util import node_cmd, ros_or_skip, start
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture()
+def talker():
+    ros_or_skip()
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from hexo_msgs.msg import ProMPWeights
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bag_test_talker", context=context)
+    pubs = {
+        "/rec/joint_states": node.create_publisher(JointState, "/rec/joint_states", QoSProfile(depth=100)),
+        "/rec/weights": node.create_publisher(ProMPWeights, "/rec/weights", QoSProfile(depth=10)),
+        "/rec/status": node.create_publisher(String, "/rec/status", QoSProfile(
+            depth=5, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
+    }
+    yield node, pubs
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def _wait_subscribed(pubs, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() > 0 for p in pubs.values()):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _publish(pubs, n, hz):
+    from hexo_msgs.msg import ProMPWeights
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    sent = {topic: [] for topic in pubs}
+    t0 = time.monotonic()
+    for i in range(n):
+        js = JointState()
+        js.name = ["left_hip", "left_knee", "right_hip", "right_knee"]
+        js.position = [i * 1e-3, -i * 1e-3, 0.25, float(i)]
+        pubs["/rec/joint_states"].publish(js)
+        sent["/rec/joint_states"].append(js)
+        if i % 10 == 0:
+            w = ProMPWeights(leg="left", num_basis=2, mean=[float(i), 1.0], version=i)
+            pubs["/rec/weights"].publish(w)
+            sent["/rec/weights"].append(w)
+        if i % 50 == 0:
+            s = String(data=f"status {i}")
+            pubs["/rec/status"].publish(s)
+            sent["/rec/status"].append(s)
+        time.sleep(max(0.0, t0 + (i + 1) / hz - time.monotonic()))
+    return sent
+
+
+@pytest.mark.parametrize("signum, n", [(signal.SIGINT, 400), (signal.SIGTERM, 200)])
+def test_recorder_finalizes_a_complete_bag_on_signal(talker, tmp_path, signum, n):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from hexo_motion.bag import BagReader
+    from hexo_motion.bag.schema import type_description_hash
+    from hexo_motion.nodes.recorder_node import type_hash_string
+
+    node, pubs = talker
+    bag = tmp_path / "rec"
+    proc = start(node_cmd("recorder_node", "-o", str(bag), "--regex", "/rec/.*",
+                          "--polling-interval", "50", "--chunk-size", "8192"))
+    try:
+        assert _wait_subscribed(pubs), "the recorder never subscribed to every topic"
+        time.sleep(0.3)
+        sent = _publish(pubs, n, hz=200.0)
+        time.sleep(0.7)
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "closed" in out
+    assert (bag / "metadata.yaml").is_file()
+
+    reader = BagReader(bag)
+    got = {topic: [] for topic in pubs}
+    for message, typed in reader.typed_messages():
+        got[message.topic].append(typed)
+    for topic in pubs:
+        assert got[topic] == sent[topic], f"{topic}: {len(got[topic])} of {len(sent[topic])} recorded"
+
+    topics = reader.topics()
+    status = topics["/rec/status"].offered_qos_profiles
+    assert [(q["reliability"], q["durability"]) for q in status] == [("best_effort", "transient_local")]
+    assert topics["/rec/joint_states"].offered_qos_profiles[0]["reliability"] == "reliable"
+    endpoint = node.get_publishers_info_by_topic("/rec/weights")[0]
+    assert topics["/rec/weights"].type_hash == type_hash_string(endpoint)
+    assert topics["/rec/weights"].type_hash == type_description_hash("hexo_msgs/msg/ProMPWeights")
+
+    total = sum(len(v) for v in sent.values())
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as other:
+        assert sum(1 for _ in other.messages(connections=other.connections)) == total
+    decoded = 0
+    for f in reader.files:
+        with open(f, "rb") as stream:
+            for _s, _c, _m, msg in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                decoded += 1
+    assert decoded == total
+
+
+def test_recorder_rejects_an_existing_output_folder(tmp_path):
+    ros_or_skip()
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "file").write_text("x")
+    proc = subprocess.run(node_cmd("recorder_node", "-o", str(tmp_path / "taken")),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "already exists" in proc.stderr
