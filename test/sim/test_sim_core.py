@@ -1,0 +1,217 @@
+"""SimCore on python-can's in-process virtual bus: DBC rates, decoding, commands, safe stop, faults.
+
+(The same over a real SocketCAN vcan0 is the vcan group's job; these are unit tests.)
+"""
+import itertools
+import pathlib
+
+import can
+import cantools
+import numpy as np
+import pytest
+
+from hexo_can_bridge.protocol import Protocol
+from hexo_sim_node.exoskeleton import FAULTS, MODES
+from hexo_sim_node.fast_codec import SensorEncoder
+from hexo_sim_node.sim_core import SimCore
+from hexo_sim_node.wearer import JOINTS
+
+CONFIG = pathlib.Path(__file__).resolve().parents[2] / "config"
+_channels = itertools.count()
+
+
+@pytest.fixture
+def buses():
+    ch = f"hexo-sim-test-{next(_channels)}"
+    sim_bus, hlc = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    yield sim_bus, hlc
+    sim_bus.shutdown()
+    hlc.shutdown()
+
+
+def _proto():
+    return Protocol.load(CONFIG / "hexo.dbc", CONFIG / "can_mapping.yaml")
+
+
+def _drain(bus):
+    out = []
+    while (m := bus.recv(timeout=0.0)) is not None:
+        out.append(m)
+    return out
+
+
+def test_frames_are_sent_at_their_dbc_rates(buses):
+    sim_bus, hlc = buses
+    sim = SimCore("train_1", seed=1, bus=sim_bus, protocol=_proto())
+    sim.run_for(1.0)
+    got = {}
+    for m in _drain(hlc):
+        got[m.arbitration_id] = got.get(m.arbitration_id, 0) + 1
+    # independent reference: the DBC read by cantools directly
+    db = cantools.database.load_file(str(CONFIG / "hexo.dbc"))
+    periodic = [m for m in db.messages if "HLC" not in m.senders and m.cycle_time and m.send_type != "CyclicIfActive"]
+    assert len(periodic) >= 20
+    for m in periodic:
+        assert got.get(m.frame_id, 0) == 1000 // m.cycle_time, m.name
+    fault_id = db.get_message_by_name("EXO_FAULT").frame_id
+    assert fault_id not in got  # no fault, no fault frame
+    assert not set(got) - {m.frame_id for m in periodic}
+
+
+def test_every_frame_decodes_and_carries_the_truth_within_quantization():
+    ch = f"hexo-sim-test-{next(_channels)}"
+    # preserve_timestamps: frames keep the simulation time, so each one is matched to its truth
+    sim_bus = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    hlc = can.Bus(interface="virtual", channel=ch)
+    try:
+        proto = _proto()
+        sim = SimCore("new_short_light", seed=2, bus=sim_bus, protocol=_proto())
+        truth_at = {}
+        sim.run_for(0.5, on_tick=lambda s, sent: truth_at.__setitem__(s.tick, s.truth))
+        msgs = _drain(hlc)
+    finally:
+        sim_bus.shutdown()
+        hlc.shutdown()
+    assert len(msgs) == sum(sim.frame_counts.values()) > 2000
+    q = proto.signal_scale("JOINT_ENC_LH", "position")
+    enc = ["JOINT_ENC_LH", "JOINT_ENC_LK", "JOINT_ENC_RH", "JOINT_ENC_RK"]
+    checked = 0
+    for m in msgs:
+        d = proto.decode_message(m)  # raises on any malformed frame
+        tr = truth_at[int(round(m.timestamp / sim.dt))]
+        if d.name in enc:
+            j = enc.index(d.name)
+            assert abs(d.values["position"] - tr.joints.measured_position[j]) <= q / 2 + 1e-12
+            assert abs(d.values["position"] - tr.wearer.position[j]) <= q / 2 + sim.exo.params.encoder_resolution[j]
+            checked += 1
+        elif d.name == "SHOE_L":
+            assert d.values["heel_force"] + d.values["forefoot_force"] == pytest.approx(
+                tr.shoe_forces[0].sum(), abs=0.1 + 6 * sim.exo.params.noise["shoe_n"])
+        elif d.name == "IMU_QUAT":
+            got = np.array([d.values[k] for k in ("quat_w", "quat_x", "quat_y", "quat_z")])
+            np.testing.assert_allclose(got, tr.imu.quaternion, atol=2 ** -15 + 1e-12)
+    assert checked == 4 * 250
+
+
+def test_command_frames_are_decoded_and_torque_is_stiffness_times_mismatch(buses):
+    sim_bus, hlc = buses
+    proto = _proto()
+    sim = SimCore("train_2", seed=3, bus=sim_bus, protocol=_proto(), noise_scale=0.0)
+    sim.run_for(0.2)  # past INIT
+    _drain(hlc)
+    k, dmp = sim.exo.params.stiffness, sim.exo.params.damping
+    ref = {}
+    checked = 0
+    for i in range(100):
+        if i % 5 == 0:  # references at 200 Hz like the bridge: wearer + an offset
+            st = sim.wearer.state(sim.t)
+            for j, name in enumerate(JOINTS):
+                pos, vel = st.position[j] + 0.05 * (j + 1), st.velocity[j] - 0.2
+                fid, data = proto.encode_command(name, pos, vel)
+                hlc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                ref[j] = (round(pos, 4), round(vel, 3))  # what the frame can carry
+        for m in sim.step():
+            d = proto.decode_message(m)
+            if d.name.startswith("JOINT_TRQ_") and ref:
+                j = ["JOINT_TRQ_LH", "JOINT_TRQ_LK", "JOINT_TRQ_RH", "JOINT_TRQ_RK"].index(d.name)
+                w = sim.truth.wearer
+                expected = k[j] * (ref[j][0] - w.position[j]) + dmp[j] * (ref[j][1] - w.velocity[j])
+                # bias is scaled by noise_scale too, so only the torque frame's 0.01 Nm step remains
+                assert d.values["torque"] == pytest.approx(expected, abs=0.005 + 1e-9)
+                checked += 1
+    assert checked > 150 and sim.rx_counts["command"] == 80
+
+
+def test_safe_stop_frame_stops_the_motors_and_status_reports_it(buses):
+    sim_bus, hlc = buses
+    proto = _proto()
+    sim = SimCore("train_3", seed=4, bus=sim_bus, protocol=_proto(), noise_scale=0.0)
+    sim.run_for(0.2)
+    for name in JOINTS:
+        fid, data = proto.encode_command(name, 1.0, 0.0)
+        hlc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    sim.run_for(0.01)
+    assert np.all(sim.truth.joints.torque != 0)
+    fid, data = proto.encode_safe_stop("REFERENCE_TIMEOUT")
+    hlc.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    _drain(hlc)
+    sim.run_for(0.2)
+    status = [proto.decode_message(m) for m in _drain(hlc)]
+    modes = [d.values["mode"] for d in status if d.name == "EXO_STATUS"]
+    beats = [d.values["state"] for d in status if d.name == "EXO_HEARTBEAT"]
+    torques = [d.values["torque"] for d in status if d.name.startswith("JOINT_TRQ_")]
+    assert modes and set(modes) == {MODES["SAFE_STOP"]} and set(beats) == {MODES["SAFE_STOP"]}
+    assert all(t == 0.0 for t in torques)
+    enabled = [d.values["enabled_lh"] for d in status if d.name == "EXO_STATUS"]
+    assert set(enabled) == {0}
+    sim.exo.operator_reset()
+    sim.run_for(0.2)
+    assert sim.exo.state == MODES["ZERO_FORCE"]
+
+
+def test_corrupted_command_is_rejected_and_reported_never_used(buses):
+    sim_bus, hlc = buses
+    proto = _proto()
+    sim = SimCore("train_1", seed=5, bus=sim_bus, protocol=_proto(), noise_scale=0.0)
+    sim.run_for(0.2)
+    fid, data = proto.encode_command("left_knee", 0.8, 0.0)
+    bad = bytearray(data)
+    bad[0] ^= 0x01  # flip a position bit: the CRC no longer matches
+    hlc.send(can.Message(arbitration_id=fid, data=bytes(bad), is_extended_id=False))
+    hlc.send(can.Message(arbitration_id=fid, data=data[:3], is_extended_id=False))  # wrong DLC
+    _drain(hlc)
+    sim.run_for(0.25)
+    assert sim.rx_counts["rejected"] == 2 and sim.rx_counts["command"] == 0
+    assert np.isnan(sim.truth.joints.reference[1]) and sim.truth.joints.torque[1] == 0
+    faults = [proto.decode_message(m) for m in _drain(hlc) if m.arbitration_id == proto.frame_id("EXO_FAULT")]
+    # on the event and then every 100 ms while active
+    assert 2 <= len(faults) <= 4
+    assert {(d.values["fault_code"], d.values["joint"]) for d in faults} == {(FAULTS["COMMAND_CRC"], 1)}
+
+
+def test_same_seed_same_bytes():
+    a = SimCore("new_older_unstable", seed=9, protocol=_proto())
+    b = SimCore("new_older_unstable", seed=9, protocol=_proto())
+    c = SimCore("new_older_unstable", seed=10, protocol=_proto())
+    fa, fb, fc = [], [], []
+    for _ in range(300):
+        fa += [bytes(m.data) for m in a.step()]
+        fb += [bytes(m.data) for m in b.step()]
+        fc += [bytes(m.data) for m in c.step()]
+    assert fa == fb and fa != fc
+
+
+def test_noise_does_not_change_the_walk():
+    a = SimCore("train_2", seed=1, protocol=_proto(), noise_scale=1.0)
+    b = SimCore("train_2", seed=1, protocol=_proto(), noise_scale=0.0)
+    a.run_for(0.3)
+    b.run_for(0.3)
+    np.testing.assert_array_equal(a.truth.wearer.position, b.truth.wearer.position)
+    assert a.events == b.events
+
+
+def test_fast_encoder_is_byte_identical_to_the_shared_codec():
+    proto_a, proto_b = _proto(), _proto()
+    fast = SensorEncoder(proto_a)
+    rng = np.random.default_rng(0)
+    for spec in proto_b.frames:
+        for _ in range(5):
+            vals = {}
+            for s in spec.message.signals:
+                if s.name in (proto_b.mapping.counter_signal, proto_b.mapping.checksum_signal):
+                    continue
+                raw = rng.uniform(s.minimum, s.maximum)
+                vals[s.name] = round(raw / s.scale) * s.scale if not s.choices else s.minimum
+            assert fast.encode(spec.name, fast.clip(spec.name, vals)) == proto_b.encode(spec.name, vals), spec.name
+
+
+def test_ground_truth_events_match_the_timeline():
+    sim = SimCore("train_1", seed=6, protocol=_proto())
+    sim.run_for(5.0)
+    hs = [e for e in sim.events if e[2] == "heel_strike"]
+    assert len(hs) >= 8
+    for t, leg, _ in hs:
+        assert 0.0 <= t <= 5.0
+    tr = sim.truth
+    assert tr.last_heel_strike[0] == max(t for t, leg, k in hs if leg == 0)
+    assert np.all(tr.last_toe_off <= tr.t) and np.all(tr.last_heel_strike <= tr.t)
