@@ -377,3 +377,38 @@ def estimate_still_offset(signal, rate_hz: float, window_s: float = 1.0) -> np.n
     var = np.maximum((c2[w:] - c2[:-w]) / w - mean ** 2, 0.0)
     best = int(np.argmin(np.sqrt(var).sum(axis=1)))
     return mean[best].reshape(x.shape[1:])
+
+
+# ----------------------------------------------------------------------------- IPOL quality checks
+def ipol_verifiable_steps(trial: ImuTrial, steps: AnnotatedSteps, min_swing_rate: float = 1.0) -> np.ndarray:
+    """Mask of the annotated steps the raw stream can confirm.
+
+    A step is verifiable when both its samples lie inside the recording and the foot actually
+    rotated during the annotated swing (peak gyroscope norm >= ``min_swing_rate`` rad/s; a real
+    swing peaks at several rad/s). Some annotations of the source fall after the end of the
+    shipped stream or on a motionless foot: they cannot be detected by any sensor-based method."""
+    n = len(trial.time_s)
+    norm = np.linalg.norm(trial.gyr, axis=1)
+    ok = np.zeros(len(steps.heel_strike_sample), dtype=bool)
+    for i, (to, hs) in enumerate(zip(steps.toe_off_sample, steps.heel_strike_sample)):
+        ok[i] = 0 <= to and hs < n and norm[to:hs + 1].max() >= min_swing_rate
+    return ok
+
+
+def ipol_time_base_intact(raw: dict, events: dict, key: Key) -> bool:
+    """Necessary conditions for an IPOL trial's sample index to still be its time base.
+
+    The source's Xsens streams lost packets (its PacketCounter skips); the shipped CSV numbers the
+    remaining rows 0..n-1, so after a loss every later sample is early by the lost time while the
+    annotations keep the true timing. The CSV no longer holds the counter, so this checks what is
+    left: both feet of the trial (recorded by one synchronised master) have the same number of
+    samples, and no annotation of either foot falls beyond its stream. Trials failing it are
+    reported separately by the validation; a trial can pass and still contain a loss."""
+    subject, trial_no, side = key
+    other = (subject, trial_no, "R" if side == "L" else "L")
+    if other not in raw or key not in raw:
+        return False
+    if len(raw[key].time_s) != len(raw[other].time_s):
+        return False
+    return all(k not in events or events[k].heel_strike_sample.max() < len(raw[k].time_s)
+               for k in (key, other))

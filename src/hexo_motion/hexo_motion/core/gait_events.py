@@ -1,0 +1,589 @@
+"""Heel strike and toe-off detection per leg, streaming (sample by sample) and in batch.
+
+Three pieces, all pure numpy and usable online (the gait-phase node) and offline (learning,
+evaluation) with the same code:
+
+* :class:`StrikeValidator` decides whether a heel-strike candidate is plausible and whether the
+  cycle it closes is usable. Rejections carry a reason:
+  - a strike inside the refractory time of the previous one (a bounce, a double strike),
+  - a cycle shorter than ``min_cycle_s`` or much shorter than the recent median (spurious strike),
+  - a cycle longer than ``max_cycle_s`` (walking paused) or about twice the recent median (a
+    strike was missed): the strike is real and re-anchors the phase, but the cycle is flagged
+    ``cycle_valid=False`` so nothing learns from a bogus double-length cycle.
+* :class:`ForceEventDetector`: sensing-shoe load (heel + forefoot, or one total) with hysteresis
+  thresholds relative to body weight (on at 20 %, off at 5 % by default), or to a weight
+  auto-calibrated from the observed stance peak loads when the weight is unknown.
+* :class:`GyroEventDetector`: the sagittal angular rate of the foot or shank (positive = forward
+  swing rotation). Thresholds are relative to the recent swing peak amplitude (plus an absolute
+  floor), so they follow the wearer instead of a recording.
+
+:class:`LegEventTracker` fuses them: force when it is present, the gyroscope as the fallback.
+
+Heel-strike timing from the gyroscope, measured on the two real data sets (see
+``hexo_motion.bench.gait_detection``): after the swing peak the sagittal rate crosses zero (the
+foot stops rotating forward, about 30 ms before contact in both the IPOL foot-IMU and the NONAN
+data) and then reaches a negative peak (the foot slapping down, 20-40 ms after contact). The heel
+strike is estimated as the midpoint between that zero crossing and that negative peak: it needs
+no latency constant (it scales with how fast the foot moves) and it was the best of the
+candidate features on both data sets (zero crossing, negative peak, steepest descent, midpoint).
+Toe-off, symmetrically, is the midpoint between the push-off negative rate peak before the swing
+lobe and the rate's rise through zero that follows it.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Iterable, Optional
+
+import numpy as np
+
+HEEL_STRIKE = "heel_strike"
+TOE_OFF = "toe_off"
+LEGS = ("L", "R")
+
+
+@dataclass(frozen=True)
+class GaitEvent:
+    """One detected gait event of one leg.
+
+    ``time`` is the estimated instant of the event (s); ``detected_at`` the time of the sample at
+    which the detector could decide (``detected_at - time`` is the detection latency).
+    ``accepted``: the event is plausible (a heel strike re-anchors the phase). ``cycle_valid``:
+    for an accepted heel strike, the cycle it closes (previous accepted strike -> this one) is a
+    plausible full cycle usable for learning/adaptation. ``reason`` explains any rejection or
+    invalid cycle ("" otherwise). ``cycle_duration`` (s) is the time since the previous accepted
+    heel strike (NaN for the first strike and for toe-offs)."""
+
+    time: float
+    leg: str
+    type: str
+    accepted: bool = True
+    cycle_valid: bool = False
+    reason: str = ""
+    cycle_duration: float = math.nan
+    detected_at: float = math.nan
+    source: str = ""
+
+    @property
+    def is_heel_strike(self) -> bool:
+        return self.type == HEEL_STRIKE
+
+
+def _check_leg(leg: str) -> str:
+    if leg not in LEGS:
+        raise ValueError(f"leg must be one of {LEGS}, got {leg!r}")
+    return leg
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+    return value
+
+
+# ----------------------------------------------------------------------------- validation
+@dataclass
+class StrikeValidator:
+    """Plausibility of heel-strike candidates and of the cycles they close (one leg).
+
+    Duration bounds are physiological, not fitted: walking strides run from ~0.8 s (fast) to
+    ~2.5 s (slow pathological gait); ``min_cycle_s``/``max_cycle_s`` leave margin on both sides.
+    Relative bounds use the median of the last ``history`` valid cycles, which one bad cycle
+    cannot move. A sustained cadence change (``regime_change_cycles`` consecutive out-of-ratio
+    cycles that agree with each other within ``regime_tolerance``) is accepted as a new regime
+    rather than rejected forever."""
+
+    refractory_s: float = 0.3
+    min_cycle_s: float = 0.4
+    max_cycle_s: float = 3.0
+    missed_ratio: float = 1.6
+    short_ratio: float = 0.6
+    history: int = 5
+    regime_change_cycles: int = 2
+    regime_tolerance: float = 0.2
+    last_strike: Optional[float] = field(default=None, init=False)
+    _valid: deque = field(default=None, init=False, repr=False)
+    _odd: list = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self):
+        for name in ("refractory_s", "min_cycle_s", "max_cycle_s", "missed_ratio", "short_ratio",
+                     "regime_tolerance"):
+            _positive(name, getattr(self, name))
+        if not self.min_cycle_s < self.max_cycle_s:
+            raise ValueError(f"min_cycle_s ({self.min_cycle_s}) must be below max_cycle_s ({self.max_cycle_s})")
+        if self.short_ratio >= 1.0 or self.missed_ratio <= 1.0:
+            raise ValueError("short_ratio must be < 1 and missed_ratio > 1")
+        if int(self.history) < 1:
+            raise ValueError(f"history must be >= 1, got {self.history!r}")
+        self._valid = deque(maxlen=int(self.history))
+
+    @property
+    def median_cycle(self) -> float:
+        """Median of the recent valid cycle durations (NaN before the first one)."""
+        return float(np.median(self._valid)) if self._valid else math.nan
+
+    @property
+    def recent_cycles(self) -> tuple[float, ...]:
+        return tuple(self._valid)
+
+    def reset(self) -> None:
+        self.last_strike = None
+        self._valid.clear()
+        self._odd.clear()
+
+    def check(self, t: float) -> tuple[bool, bool, float, str]:
+        """Judge a heel-strike candidate at time t: (accepted, cycle_valid, cycle_duration, reason).
+
+        Updates the state (anchor, recent cycles) as a side effect when the strike is accepted."""
+        if self.last_strike is None:
+            self.last_strike = t
+            return True, False, math.nan, "first strike: no previous cycle"
+        dt = t - self.last_strike
+        med = self.median_cycle
+        if dt < self.refractory_s:
+            return False, False, dt, (f"double strike {dt * 1e3:.0f} ms after the previous one "
+                                      f"(inside the {self.refractory_s * 1e3:.0f} ms refractory time)")
+        if dt < self.min_cycle_s:
+            return False, False, dt, f"cycle {dt:.3f} s shorter than the minimum {self.min_cycle_s:.3f} s"
+        if math.isfinite(med) and dt < self.short_ratio * med:
+            if self._regime_change(dt):
+                return self._accept(t, dt, True, f"cadence change accepted: {dt:.3f} s cycles")
+            return False, False, dt, (f"cycle {dt:.3f} s is {dt / med:.2f}x the recent median "
+                                      f"{med:.3f} s: spurious strike")
+        if dt > self.max_cycle_s:
+            self._odd.clear()
+            return self._accept(t, dt, False, f"cycle {dt:.3f} s longer than the maximum "
+                                              f"{self.max_cycle_s:.3f} s (walking paused or started)")
+        if math.isfinite(med) and dt > self.missed_ratio * med:
+            if self._regime_change(dt):
+                return self._accept(t, dt, True, f"cadence change accepted: {dt:.3f} s cycles")
+            return self._accept(t, dt, False, (f"cycle {dt:.3f} s is {dt / med:.2f}x the recent "
+                                               f"median {med:.3f} s: a strike was probably missed"))
+        self._odd.clear()
+        return self._accept(t, dt, True, "")
+
+    def _accept(self, t, dt, valid, reason):
+        self.last_strike = t
+        if valid:
+            self._valid.append(dt)
+        return True, valid, dt, reason
+
+    def _regime_change(self, dt: float) -> bool:
+        """Track consecutive out-of-ratio cycles; True when they agree: a real cadence change."""
+        if self._odd and abs(dt - self._odd[-1]) > self.regime_tolerance * self._odd[-1]:
+            self._odd.clear()
+        self._odd.append(dt)
+        if len(self._odd) >= self.regime_change_cycles:
+            self._valid.clear()
+            self._valid.extend(self._odd[:-1])
+            self._odd.clear()
+            return True
+        return False
+
+
+# ----------------------------------------------------------------------------- force
+class ForceEventDetector:
+    """Heel strike / toe-off of one leg from the sensing-shoe load, with hysteresis.
+
+    Contact starts when the load rises above ``on_fraction`` x weight and ends when it falls
+    below ``off_fraction`` x weight. The reported strike time is the (interpolated) instant the
+    load crossed the low threshold on its way up (the contact onset), so a slow load rise does not
+    delay the strike; toe-off is the instant it crossed the low threshold on the way down.
+
+    ``body_weight`` is in the unit of the force samples (N for calibrated shoes). When it is None
+    the weight is auto-calibrated: the median of the recent stance peak loads divided by
+    ``peak_load_ratio`` (vertical ground reaction force peaks at ~1.1 body weight in walking),
+    bootstrapped from the running maximum load and never below ``min_body_weight`` (the lightest
+    wearer assumed, 300 N ~ 30 kg by default: it keeps sensor noise in swing from triggering before
+    the first real stance has been seen).
+
+    A recording that starts with the foot already loaded gives no strike for that first contact
+    (its onset is unknown): the first strike is reported only after the load was seen below the
+    low threshold, so partial first cycles never look complete."""
+
+    def __init__(self, leg: str, body_weight: Optional[float] = None, on_fraction: float = 0.20,
+                 off_fraction: float = 0.05, min_contact_s: float = 0.1,
+                 validator: Optional[StrikeValidator] = None, peak_load_ratio: float = 1.1,
+                 min_body_weight: float = 300.0, calibration_history: int = 5):
+        self.leg = _check_leg(leg)
+        self.body_weight = None if body_weight is None else _positive("body_weight", body_weight)
+        self.on_fraction = _positive("on_fraction", on_fraction)
+        self.off_fraction = _positive("off_fraction", off_fraction)
+        if self.off_fraction >= self.on_fraction:
+            raise ValueError(f"off_fraction ({off_fraction}) must be below on_fraction ({on_fraction}) "
+                             "for hysteresis")
+        self.min_contact_s = _positive("min_contact_s", min_contact_s)
+        self.validator = validator if validator is not None else StrikeValidator()
+        self.peak_load_ratio = _positive("peak_load_ratio", peak_load_ratio)
+        self.min_body_weight = _positive("min_body_weight", min_body_weight)
+        self._peaks = deque(maxlen=int(calibration_history))
+        self._running_max = 0.0
+        self.in_contact = False
+        self._prev: Optional[tuple[float, float]] = None
+        self._onset: Optional[float] = None
+        self._contact_start: Optional[float] = None
+        self._stance_peak = 0.0
+        self._seen_unloaded = False
+
+    @property
+    def weight(self) -> float:
+        """The weight the thresholds are relative to (given, or auto-calibrated)."""
+        if self.body_weight is not None:
+            return self.body_weight
+        peak = float(np.median(self._peaks)) if self._peaks else self._running_max
+        return max(self.min_body_weight, peak / self.peak_load_ratio)
+
+    @property
+    def calibrated(self) -> bool:
+        return self.body_weight is not None or len(self._peaks) > 0
+
+    def update(self, t: float, heel: float, forefoot: Optional[float] = None) -> list[GaitEvent]:
+        """Feed one sample (time s, heel load, optional forefoot load). NaN load = missing."""
+        load = float(heel) + (0.0 if forefoot is None else float(forefoot))
+        if not math.isfinite(load):
+            self._prev = None
+            return []
+        if self.body_weight is None:
+            self._running_max = max(self._running_max, load)
+        w = self.weight
+        on, off = self.on_fraction * w, self.off_fraction * w
+        events = []
+        prev = self._prev
+        if not self.in_contact:
+            if load <= off:
+                self._seen_unloaded = True
+                self._onset = None
+            elif self._onset is None:
+                self._onset = _crossing(prev, (t, load), off) if prev is not None and prev[1] <= off else t
+            if load >= on:
+                self.in_contact = True
+                self._contact_start = self._onset if self._onset is not None else t
+                self._stance_peak = load
+                if self._seen_unloaded:
+                    events.append(self._strike(self._contact_start, t))
+        else:
+            self._stance_peak = max(self._stance_peak, load)
+            if load <= off:
+                self.in_contact = False
+                t_off = _crossing(prev, (t, load), off) if prev is not None else t
+                contact = t_off - self._contact_start
+                self._onset = None
+                self._prev = (t, load)
+                if not self._seen_unloaded:  # end of a contact whose start was not observed
+                    self._seen_unloaded = True
+                    if self.body_weight is None:
+                        self._peaks.append(self._stance_peak)
+                    return events
+                if contact < self.min_contact_s:
+                    events.append(GaitEvent(t_off, self.leg, TOE_OFF, False, False,
+                                            f"contact of {contact * 1e3:.0f} ms shorter than "
+                                            f"{self.min_contact_s * 1e3:.0f} ms (bounce)", math.nan, t, "force"))
+                else:
+                    if self.body_weight is None:
+                        self._peaks.append(self._stance_peak)
+                    events.append(GaitEvent(t_off, self.leg, TOE_OFF, True, False, "", math.nan, t, "force"))
+                self._onset = None
+        self._prev = (t, load)
+        return events
+
+    def _strike(self, t_event: float, t_now: float) -> GaitEvent:
+        accepted, valid, dt, reason = self.validator.check(t_event)
+        return GaitEvent(t_event, self.leg, HEEL_STRIKE, accepted, valid, reason, dt, t_now, "force")
+
+
+def _crossing(a: tuple[float, float], b: tuple[float, float], level: float) -> float:
+    """Time at which the segment a -> b (time, value) crosses ``level`` (linear interpolation)."""
+    (ta, ya), (tb, yb) = a, b
+    if yb == ya:
+        return tb
+    frac = min(1.0, max(0.0, (level - ya) / (yb - ya)))
+    return ta + frac * (tb - ta)
+
+
+# ----------------------------------------------------------------------------- gyroscope
+class GyroEventDetector:
+    """Heel strike / toe-off of one leg from the foot (or shank) sagittal angular rate.
+
+    Convention: the rate is positive for the forward swing rotation (``sign`` flips a sensor
+    mounted the other way). Per cycle the detector waits in stance for the swing lobe (smoothed
+    rate above ``swing_fraction`` x the median recent swing peak, and above ``min_swing_rate``),
+    takes the negative rate peak before it as toe-off, follows the lobe to its zero crossing, then
+    to the next negative peak (confirmed once the rate has risen ``rise_fraction`` x amplitude
+    above it, or ``strike_window_s`` after the crossing), and reports the heel strike at the
+    midpoint between the crossing and that peak.
+
+    The signal is smoothed with a causal moving average of ``smoothing_s``; its exact group delay
+    ((M - 1) / 2 samples) is subtracted from every reported time. ``min_stance_s`` after a strike
+    no swing may start (impact ringing after heel strike can exceed the swing threshold)."""
+
+    def __init__(self, leg: str, sign: float = 1.0, swing_fraction: float = 0.4,
+                 min_swing_rate: float = 1.0, smoothing_s: float = 0.02, min_stance_s: float = 0.2,
+                 strike_window_s: float = 0.12, rise_fraction: float = 0.1, dip_fraction: float = 0.25,
+                 max_swing_s: float = 1.0,
+                 amplitude_history: int = 5, validator: Optional[StrikeValidator] = None):
+        self.leg = _check_leg(leg)
+        if sign not in (1, -1, 1.0, -1.0):
+            raise ValueError(f"sign must be +1 or -1, got {sign!r}")
+        self.sign = float(sign)
+        self.swing_fraction = _positive("swing_fraction", swing_fraction)
+        self.min_swing_rate = _positive("min_swing_rate", min_swing_rate)
+        self.smoothing_s = float(smoothing_s)
+        if not math.isfinite(self.smoothing_s) or self.smoothing_s < 0:
+            raise ValueError(f"smoothing_s must be >= 0, got {smoothing_s!r}")
+        self.min_stance_s = _positive("min_stance_s", min_stance_s)
+        self.strike_window_s = _positive("strike_window_s", strike_window_s)
+        self.rise_fraction = _positive("rise_fraction", rise_fraction)
+        self.dip_fraction = _positive("dip_fraction", dip_fraction)
+        self.max_swing_s = _positive("max_swing_s", max_swing_s)
+        self.validator = validator if validator is not None else StrikeValidator()
+        self._amplitudes = deque(maxlen=int(amplitude_history))
+        self._buf: deque = deque()
+        self._buf_sum = 0.0
+        self._window: Optional[int] = None
+        self._dt_est: Optional[float] = None
+        self._last_t: Optional[float] = None
+        self.state = "stance"
+        self._prev: Optional[tuple[float, float]] = None
+        self._last_strike_t = -math.inf
+        self._to_min = (math.inf, math.nan)  # (value, time) of the lowest rate in stance
+        self._zc_up = math.nan                # upward zero crossing after that minimum
+        self._swing_start = math.nan
+        self._peak = 0.0
+        self._zc = math.nan
+        self._dip = (math.inf, math.nan)
+
+    @property
+    def amplitude(self) -> float:
+        """Median recent swing peak rate (NaN before the first swing)."""
+        return float(np.median(self._amplitudes)) if self._amplitudes else math.nan
+
+    @property
+    def swing_threshold(self) -> float:
+        a = self.amplitude
+        return self.min_swing_rate if not math.isfinite(a) else max(self.min_swing_rate, self.swing_fraction * a)
+
+    def _smooth(self, t: float, x: float) -> tuple[float, float]:
+        """Causal moving average; returns (delay-corrected time, smoothed value)."""
+        if self._last_t is not None and t > self._last_t:
+            dt = t - self._last_t
+            self._dt_est = dt if self._dt_est is None else 0.9 * self._dt_est + 0.1 * dt
+        self._last_t = t
+        if self._window is None:
+            if self._dt_est is None:
+                return t, x
+            self._window = max(1, int(round(self.smoothing_s / self._dt_est)) + 1) if self.smoothing_s > 0 else 1
+        self._buf.append(x)
+        self._buf_sum += x
+        if len(self._buf) > self._window:
+            self._buf_sum -= self._buf.popleft()
+        m = len(self._buf)
+        return t - 0.5 * (m - 1) * self._dt_est, self._buf_sum / m
+
+    def update(self, t: float, rate: float) -> list[GaitEvent]:
+        """Feed one sample (time s, sagittal angular rate rad/s). NaN = missing sample."""
+        rate = float(rate)
+        if not math.isfinite(rate):
+            self._prev = None
+            return []
+        ts, w = self._smooth(float(t), self.sign * rate)
+        events: list[GaitEvent] = []
+        prev = self._prev
+        self._prev = (ts, w)
+        if self.state == "stance":
+            if ts - self._last_strike_t < self.min_stance_s:
+                return events
+            if w < self._to_min[0]:
+                self._to_min = (w, ts)
+                self._zc_up = math.nan
+            elif w >= 0.0 and prev is not None and prev[1] < 0.0 and self._to_min[0] < 0.0:
+                self._zc_up = _crossing(prev, (ts, w), 0.0)
+            if w > self.swing_threshold:
+                self.state = "swing"
+                self._swing_start = ts
+                self._peak = w
+                to_val, to_t = self._to_min
+                if to_val < 0.0:
+                    # Toe-off between the push-off rate peak and the rise through zero (mirror of the strike rule).
+                    t_to = to_t if math.isnan(self._zc_up) else 0.5 * (to_t + self._zc_up)
+                    events.append(GaitEvent(t_to, self.leg, TOE_OFF, True, False, "", math.nan, t, "gyro"))
+                self._to_min = (math.inf, math.nan)
+                self._zc_up = math.nan
+        elif self.state == "swing":
+            self._peak = max(self._peak, w)
+            if w <= 0.0 and prev is not None:
+                self._zc = _crossing(prev, (ts, w), 0.0)
+                self._dip = (w, ts)
+                self.state = "descent"
+            elif ts - self._swing_start > self.max_swing_s:
+                self.state = "stance"  # a long positive plateau is not a swing (e.g. turning)
+        elif self.state == "descent":
+            if w < self._dip[0]:
+                self._dip = (w, ts)
+            amp = self._peak
+            significant = self._dip[0] < -self.dip_fraction * amp
+            if not significant and w > self.rise_fraction * amp:
+                self.state = "swing"  # a hesitation in terminal swing, not the landing: keep following
+                return events
+            risen = significant and w > self._dip[0] + self.rise_fraction * amp
+            if risen or ts - self._zc > self.strike_window_s:
+                t_hs = 0.5 * (self._zc + self._dip[1])
+                self._amplitudes.append(self._peak)
+                self._last_strike_t = ts
+                self.state = "stance"
+                self._to_min = (math.inf, math.nan)
+                accepted, valid, dt, reason = self.validator.check(t_hs)
+                events.append(GaitEvent(t_hs, self.leg, HEEL_STRIKE, accepted, valid, reason, dt, t, "gyro"))
+        return events
+
+
+# ----------------------------------------------------------------------------- fusion
+class LegEventTracker:
+    """Force when present, gyroscope as the fallback, for one leg, with one shared validator.
+
+    Both detectors run on every sample they get (so the gyroscope's amplitude stays calibrated);
+    force events are used while a finite force sample arrived within ``force_timeout_s``,
+    otherwise gyroscope events. Sharing the validator means a strike seen by both sources around a
+    switch-over is rejected as a double strike instead of counted twice."""
+
+    def __init__(self, leg: str, force: Optional[ForceEventDetector] = None,
+                 gyro: Optional[GyroEventDetector] = None, validator: Optional[StrikeValidator] = None,
+                 force_timeout_s: float = 0.1):
+        self.leg = _check_leg(leg)
+        if force is None and gyro is None:
+            raise ValueError("LegEventTracker needs a force detector, a gyro detector, or both")
+        self.validator = validator if validator is not None else StrikeValidator()
+        for det in (force, gyro):
+            if det is not None:
+                if det.leg != leg:
+                    raise ValueError(f"detector for leg {det.leg!r} given to the tracker of leg {leg!r}")
+                det.validator = self.validator
+        self.force, self.gyro = force, gyro
+        self.force_timeout_s = _positive("force_timeout_s", force_timeout_s)
+        self._last_force_t = -math.inf
+
+    def force_active(self, t: float) -> bool:
+        return self.force is not None and t - self._last_force_t <= self.force_timeout_s
+
+    def update(self, t: float, heel: Optional[float] = None, forefoot: Optional[float] = None,
+               gyro_rate: Optional[float] = None) -> list[GaitEvent]:
+        events: list[GaitEvent] = []
+        has_force = heel is not None and math.isfinite(float(heel)) and (
+            forefoot is None or math.isfinite(float(forefoot)))
+        if self.force is not None and has_force:
+            self._last_force_t = t
+            events += self.force.update(t, heel, forefoot)
+        if self.gyro is not None and gyro_rate is not None:
+            if self.force_active(t):
+                # Keep the gyro's amplitude/state current without letting it judge strikes.
+                saved = self.gyro.validator
+                self.gyro.validator = _NullValidator()
+                self.gyro.update(t, gyro_rate)
+                self.gyro.validator = saved
+            else:
+                events += self.gyro.update(t, gyro_rate)
+        return events
+
+
+class _NullValidator:
+    def check(self, t):
+        return True, False, math.nan, "shadow"
+
+
+# ----------------------------------------------------------------------------- batch
+def detect_force_events(time_s, heel, forefoot=None, leg: str = "L", **params) -> list[GaitEvent]:
+    """Batch: run a :class:`ForceEventDetector` over arrays (same code as the streaming path)."""
+    t = _as_time(time_s)
+    h = _as_signal(heel, len(t), "heel")
+    f = None if forefoot is None else _as_signal(forefoot, len(t), "forefoot")
+    det = ForceEventDetector(leg, **params)
+    out = []
+    for i in range(len(t)):
+        out += det.update(t[i], h[i], None if f is None else f[i])
+    return out
+
+
+def detect_gyro_events(time_s, rate, leg: str = "L", **params) -> list[GaitEvent]:
+    """Batch: run a :class:`GyroEventDetector` over arrays (same code as the streaming path)."""
+    t = _as_time(time_s)
+    r = _as_signal(rate, len(t), "rate")
+    det = GyroEventDetector(leg, **params)
+    out = []
+    for i in range(len(t)):
+        out += det.update(t[i], r[i])
+    return out
+
+
+def heel_strikes(events: Iterable[GaitEvent], accepted_only: bool = True) -> np.ndarray:
+    """Times of the (accepted) heel strikes in ``events``."""
+    return np.array([e.time for e in events if e.is_heel_strike and (e.accepted or not accepted_only)])
+
+
+def toe_offs(events: Iterable[GaitEvent], accepted_only: bool = True) -> np.ndarray:
+    return np.array([e.time for e in events if e.type == TOE_OFF and (e.accepted or not accepted_only)])
+
+
+def _as_time(time_s) -> np.ndarray:
+    t = np.asarray(time_s, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError(f"time must be a 1-D array of at least 2 samples, got shape {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("time must be finite and strictly increasing")
+    return t
+
+
+def _as_signal(x, n: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},) like the time array, got {a.shape}")
+    return a
+
+
+# ----------------------------------------------------------------------------- evaluation
+@dataclass(frozen=True)
+class EventMatch:
+    """Detections matched one-to-one to reference events (greedy by time, within a tolerance)."""
+
+    errors_s: np.ndarray            # detected - reference, per matched pair (s)
+    matched_reference: np.ndarray   # indices into the reference times
+    matched_detected: np.ndarray    # indices into the detected times
+    unmatched_reference: np.ndarray
+    unmatched_detected: np.ndarray
+
+    @property
+    def mae_s(self) -> float:
+        return float(np.mean(np.abs(self.errors_s))) if self.errors_s.size else math.nan
+
+
+def match_events(detected, reference, tolerance_s: float) -> EventMatch:
+    """Pair each reference event with at most one detection within ``tolerance_s``, closest first.
+
+    Sorting all candidate pairs by |error| and taking them greedily gives a one-to-one matching
+    that never pairs a detection with a far reference while a closer one is free."""
+    d = np.asarray(detected, dtype=float).ravel()
+    r = np.asarray(reference, dtype=float).ravel()
+    tol = _positive("tolerance_s", tolerance_s)
+    pairs = []
+    if d.size and r.size:
+        order_d = np.argsort(d, kind="stable")
+        ds = d[order_d]
+        lo = np.searchsorted(ds, r - tol, side="left")
+        hi = np.searchsorted(ds, r + tol, side="right")
+        for i in range(r.size):
+            for j in range(lo[i], hi[i]):
+                pairs.append((abs(ds[j] - r[i]), i, int(order_d[j])))
+    pairs.sort()
+    used_r, used_d, mr, md = set(), set(), [], []
+    for _, i, j in pairs:
+        if i in used_r or j in used_d:
+            continue
+        used_r.add(i)
+        used_d.add(j)
+        mr.append(i)
+        md.append(j)
+    mr, md = np.array(mr, dtype=int), np.array(md, dtype=int)
+    order = np.argsort(mr)
+    mr, md = mr[order], md[order]
+    return EventMatch(d[md] - r[mr], mr, md,
+                      np.setdiff1d(np.arange(r.size), mr), np.setdiff1d(np.arange(d.size), md))
