@@ -3,13 +3,15 @@
 1. decode: BridgeCore.handle on a pre-built realistic frame mix (every received frame of the DBC in
    proportion to its nominal rate, valid random values), null sink -> frames/s. Target >= 24,000
    (three times the ~8,000 frames/s a saturated 1 Mbit/s bus can carry).
-2. recv+decode: the same mix pushed through python-can's in-process `virtual` bus and read with
-   BusIO.recv (the bridge's receive loop) -> frames/s.
+2. recv+decode: the same mix pushed through python-can's in-process `virtual` bus (or, with
+   --interface socketcan --channel vcan0, a real vcan) and read with BusIO.recv (the bridge's
+   receive loop) -> frames/s, plus the kernel drops seen.
 3. latency: a sender thread writes one joint cycle (8 frames) every 2 ms in real time on the
    virtual bus; latency = time the JointState reaches the sink (or, with --ros, the rclpy publish
    call returns) minus the send timestamp of the frame that completed the set. p50/p99/max.
 With --ros the sink is the node's RosSink (message construction + rclpy publish, SHM transport).
-Measure on an idle machine; inside the vcan VM use the vcan tests' own benchmark instead.
+Measure on an idle machine; inside the vcan VM run it with --interface socketcan --channel vcan0
+and report those figures separately.
 """
 from __future__ import annotations
 
@@ -85,33 +87,49 @@ def bench_decode(proto: Protocol, frames: list, repeats: int = 3) -> float:
     return best
 
 
-def bench_recv_decode(proto: Protocol, frames: list, sink=None) -> float:
-    channel = f"bench-{time.monotonic_ns()}"
-    tx = can.Bus(interface="virtual", channel=channel)
-    io = BusIO("virtual", channel)
-    io.open()
+def _open_pair(interface: str, channel: str | None):
+    channel = channel or f"bench-{time.monotonic_ns()}"
+    tx = can.Bus(interface=interface, channel=channel)
+    io = BusIO(interface, channel)
+    if not io.open():
+        tx.shutdown()
+        raise SystemExit(f"cannot open {interface}:{channel}: {io.last_error}")
+    return tx, io
+
+
+def bench_recv_decode(proto: Protocol, frames: list, sink=None, interface: str = "virtual",
+                      channel: str | None = None, chunk: int = 256) -> tuple[float, int, int]:
+    """(frames/s of BusIO.recv + BridgeCore.handle, frames received, kernel drops).
+
+    Frames are written in chunks and read back before the next chunk, so a real socket's receive
+    buffer never overflows because of the benchmark itself; only the read+decode time is counted.
+    """
+    tx, io = _open_pair(interface, channel)
     core = BridgeCore(proto, sink or _NullSink(), io.send)
-    for m in frames:
-        tx.send(m)
-    t0 = time.perf_counter()
-    n = 0
-    while n < len(frames):
-        m = io.recv(0.5)
-        if m is None:
-            break
-        core.handle(m)
-        n += 1
-    rate = n / (time.perf_counter() - t0)
+    busy, n = 0.0, 0
+    for start in range(0, len(frames), chunk):
+        part = frames[start:start + chunk]
+        for m in part:
+            tx.send(m)
+        t0 = time.perf_counter()
+        got = 0
+        while got < len(part):
+            m = io.recv(0.2)
+            if m is None:
+                break
+            core.handle(m)
+            got += 1
+        busy += time.perf_counter() - t0
+        n += got
+    drops = io.kernel_drops
     io.close()
     tx.shutdown()
-    return rate
+    return n / busy if busy else 0.0, n, drops
 
 
-def bench_latency(proto: Protocol, seconds: float, sink) -> list[float]:
-    channel = f"lat-{time.monotonic_ns()}"
-    tx = can.Bus(interface="virtual", channel=channel)
-    io = BusIO("virtual", channel)
-    io.open()
+def bench_latency(proto: Protocol, seconds: float, sink, interface: str = "virtual",
+                  channel: str | None = None) -> list[float]:
+    tx, io = _open_pair(interface, channel)
     core = BridgeCore(proto, sink, io.send)
     rng = random.Random(2)
     joints = proto.mapping.joint_names
@@ -153,6 +171,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0, help="bus seconds of traffic for the throughput runs")
     ap.add_argument("--latency-seconds", type=float, default=3.0)
     ap.add_argument("--ros", action="store_true", help="publish through the node's RosSink (needs the workspace)")
+    ap.add_argument("--interface", default="virtual", help="python-can interface (virtual, or socketcan for vcan0)")
+    ap.add_argument("--channel", default=None, help="channel (default: a fresh virtual channel)")
     ap.add_argument("--dbc", default=None)
     ap.add_argument("--mapping", default=None)
     args = ap.parse_args(argv)
@@ -174,11 +194,8 @@ def main(argv=None) -> int:
         node.stamp = lambda t: __import__("hexo_can_bridge.bridge_node", fromlist=["_time_msg"])._time_msg(t)
         node.topic = lambda p, d: d
         ros_sink = RosSink(node, proto)
-        rate = bench_recv_decode(proto, frames, ros_sink)
-        print(f"virtual recv + decode + ROS publish:     {rate:10.0f} frames/s")
-
-        class _Timed(RosSink):
-            pass
+        rate, n, drops = bench_recv_decode(proto, frames, ros_sink, args.interface, args.channel)
+        print(f"{args.interface} recv + decode + ROS publish: {rate:10.0f} frames/s ({n} frames, {drops} kernel drops)")
 
         ros_sink.latencies, ros_sink.record = [], False
         orig = ros_sink.joint_state
@@ -191,10 +208,10 @@ def main(argv=None) -> int:
         ros_sink.joint_state = timed
         sink, label = ros_sink, "CAN frame -> JointState published (rclpy)"
     else:
-        rate = bench_recv_decode(proto, frames)
-        print(f"virtual recv + decode (BusIO, null sink): {rate:10.0f} frames/s")
+        rate, n, drops = bench_recv_decode(proto, frames, None, args.interface, args.channel)
+        print(f"{args.interface} recv + decode (BusIO, null sink): {rate:10.0f} frames/s ({n} frames, {drops} kernel drops)")
         sink, label = _NullSink(), "CAN frame -> JointState at sink"
-    lat = bench_latency(proto, args.latency_seconds, sink)
+    lat = bench_latency(proto, args.latency_seconds, sink, args.interface, args.channel)
     if lat:
         print(f"latency {label}: n={len(lat)} p50={_pct(lat, .5) * 1e6:.0f} us p99={_pct(lat, .99) * 1e6:.0f} us "
               f"max={max(lat) * 1e6:.0f} us mean={statistics.fmean(lat) * 1e6:.0f} us")
