@@ -100,9 +100,13 @@ class SimNode(Node):
         except Exception as exc:  # python-can raises several types for a missing interface
             raise OSError(f"cannot open CAN bus interface={g['interface']!r} channel={g['channel']!r}: {exc}") from exc
         self.time_offset = time.time() if g["start_time"] < 0 else float(g["start_time"])
-        self.sim = SimCore(subject=g["subject"], seed=int(g["seed"]), bus=self.bus, protocol=protocol, mode=g["mode"],
-                           noise_scale=float(g["noise_scale"]), subjects_path=g["subjects_file"] or None,
-                           time_offset=self.time_offset)
+        try:
+            self.sim = SimCore(subject=g["subject"], seed=int(g["seed"]), bus=self.bus, protocol=protocol, mode=g["mode"],
+                               noise_scale=float(g["noise_scale"]), subjects_path=g["subjects_file"] or None,
+                               time_offset=self.time_offset)
+        except Exception:
+            self.bus.shutdown()
+            raise
         self.sim.send_timeout = 0.0
         self.lock = threading.Lock()
         from hexo_msgs.msg import SimGroundTruth
