@@ -116,6 +116,8 @@ class BagReader:
         else:
             self.files = [self.path]
         self.unknown_types: set[str] = set()
+        #: Damage met while scanning files without a summary for topics() (reading continues).
+        self.scan_errors: list[BagReadError] = []
         self._classes: dict[str, object] = {}
         self._topics: dict[str, TopicInfo] | None = None
 
@@ -176,8 +178,8 @@ class BagReader:
                     channels[record.id] = record
                 elif kind == "Schema":
                     schemas[record.id] = record
-        except BagReadError:
-            pass
+        except BagReadError as exc:
+            self.scan_errors.append(exc)
         return channels, schemas, None
 
     # -- messages ---------------------------------------------------------------------------------

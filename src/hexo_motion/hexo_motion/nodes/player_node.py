@@ -152,8 +152,9 @@ def main(argv=None) -> int:
         print(f"[bag_player] ERROR: cannot read bag: {exc}", file=sys.stderr, flush=True)
         return EXIT_UNREADABLE
     if not topics:
-        print(f"[bag_player] ERROR: cannot read bag {args.bag}: no readable topic "
-              "(file corrupt or empty)", file=sys.stderr, flush=True)
+        why = reader.scan_errors[0] if reader.scan_errors else "no topic in the bag"
+        print(f"[bag_player] ERROR: cannot read bag {args.bag}: no readable topic: {why}",
+              file=sys.stderr, flush=True)
         return EXIT_UNREADABLE
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     player = BagPlayer(reader, args)
