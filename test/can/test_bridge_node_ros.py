@@ -75,6 +75,26 @@ def test_joint_state_and_diagnostics_on_topics_and_reference_to_command_frames(r
         assert js.velocity[i] == pytest.approx(v, abs=0.5e-3)
         assert js.effort[i] == pytest.approx(e, abs=0.5e-2)
     assert _wait(lambda: any(s.name == "hexo_can_bridge: bus" for d in diags for s in d.status))
+    # the joint frames stopped: diagnostics report them stale (published on the change)
+    def stale_reported():
+        return any(s.name == "hexo_can_bridge: frame JOINT_ENC_LH" and s.level == b"\x03" and s.message == "stale"
+                   for d in diags for s in d.status)
+    assert _wait(stale_reported)
+
+    # status frame -> ExoStatus (reliable, transient local)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    statuses = []
+    probe.create_subscription(hexo_msgs.ExoStatus, "/hexo/status", statuses.append,
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    vals = dict(mode=2, enabled_lh=1, enabled_lk=1, enabled_rh=1, enabled_rk=1, fault_lh=0, fault_lk=1,
+                fault_rh=0, fault_rk=0, battery_voltage=48.25, temperature=41, command_timeouts=0)
+    peer.send(can.Message(arbitration_id=proto.frame_id("EXO_STATUS"), data=proto.encode("EXO_STATUS", vals),
+                          is_extended_id=False))
+    assert _wait(lambda: len(statuses) > 0)
+    st = statuses[-1]
+    assert st.mode == hexo_msgs.ExoStatus.MODE_ASSIST and st.mode_name == "ASSIST"
+    assert list(st.joint_fault) == [False, True, False, False] and st.battery_voltage == pytest.approx(48.25)
 
     # reference -> command frames on the bus
     ref = hexo_msgs.JointReference(joint_names=list(JOINTS), position=[0.1, 0.2, 0.3, 0.4],
