@@ -10,10 +10,11 @@ string leg
 # Phase z in [0, 1) (unitless). Never runs backwards; held below 1 until the next heel strike.
 float64 phase
 
-# Phase rate alpha = dz/dt (1/s): the inverse of the estimated cycle duration from recent cycles.
+# Applied phase rate alpha = dz/dt (1/s): 1 / cycle_duration, or 0 while the phase is held at
+# its maximum because the heel strike comes later than predicted.
 float64 phase_rate
 
-# Estimated gait-cycle (stride) duration (s) = 1 / phase_rate.
+# Estimated gait-cycle (stride) duration (s), median of recent valid cycles.
 float64 cycle_duration
 
 # Number of accepted heel strikes of this leg since start (the current cycle's index).

@@ -27,8 +27,10 @@ setup(
     entry_points={
         "console_scripts": [
         "hexo-bench = hexo_motion.bench.cli:main",
+        "gait_phase = hexo_motion.nodes.gait_phase_node:main",
         "promp_generator = hexo_motion.nodes.promp_generator_node:main",
         "pibb_adapter = hexo_motion.nodes.pibb_adapter_node:main",
+        "hexo-demo = hexo_motion.demo.run:main",
         "recorder = hexo_motion.nodes.recorder_node:main",
         "bag_player = hexo_motion.nodes.player_node:main",
         "hexo-bag-bench = hexo_motion.bag.bench:main",

@@ -141,7 +141,8 @@ class ReferenceGenerator:
     def set_phase(self, leg: str, phase: float, rate: float, stamp: float, valid: bool = True) -> None:
         """Feed one gait-phase sample. A drop of the phase marks this leg's heel strike."""
         state = self.legs[leg]
-        good = bool(valid) and np.isfinite(phase) and np.isfinite(rate) and rate > 0 and 0.0 <= phase < 1.0
+        # rate 0 is valid: the phase is held at its maximum waiting for a late heel strike.
+        good = bool(valid) and np.isfinite(phase) and np.isfinite(rate) and rate >= 0 and 0.0 <= phase < 1.0
         if not good:
             state.valid = False
             state.stamp = stamp
@@ -174,7 +175,7 @@ class ReferenceGenerator:
         last_v = self._last_velocity[state.joints]
         last_q = self._last_position[state.joints] + last_v * max(0.0, state.stamp - self._last_stamp)
         state.blend_dq = last_q - q
-        state.blend_dv = last_v / state.rate - dq_dz
+        state.blend_dv = last_v / state.rate - dq_dz if state.rate > 0 else np.zeros_like(dq_dz)
         state.blend_z0 = state.phase
 
     def reference(self, now: float) -> Reference | None:

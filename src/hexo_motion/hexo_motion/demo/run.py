@@ -1,0 +1,263 @@
+"""`hexo-demo`: the paper's protocol (Fig. 1), closed loop, on simulated wearers.
+
+1. Three training subjects walk in zero-force mode; the graph (CAN bridge, gait phase) runs and
+   the MCAP recorder records them (bags/train_*).
+2. The ProMP is learned offline from those bags (the same code as `hexo-learn`).
+3. Three NEW subjects (one unlike the training subjects, one with unstable gait, one who changes
+   speed several times) walk while the ProMP generator and the PI^BB adapter run online; every
+   walk is recorded (bags/test_*), and a Table-3-like report is computed from the recordings:
+   RMSE hip/knee before and after adaptation, convergence cycle, update time.
+
+Every node is a real process talking over DDS (shared memory only, a domain of this run); the
+simulated exoskeleton speaks CAN to the bridge: SocketCAN vcan0 when the kernel has one, else
+python-can's in-process virtual bus (the simulator and bridge then share a process).
+
+Outputs in --out: bags/, logs/, model.json, fig7_learned_promp.png, fig8_adaptation.png,
+fig9_speed_change.png, results.md, results.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import random
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from ..core.tracking_metrics import DEFINITIONS, per_cycle_rmse, summarize
+from .processes import NodeProcess, native_vcan, ros_env
+
+TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
+TEST_SUBJECTS = (
+    ("new_short_light", "unlike the training subjects (shorter, lighter)"),
+    ("new_older_unstable", "older, unstable gait"),
+    ("new_speed_changes", "changes speed several times"),
+)
+RECORDED = ["/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
+            "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth", "/hexo/status"]
+LEFT = ("left_hip", "left_knee")
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def _progress(label: str, done: float, total: float, width: int = 30) -> None:
+    frac = min(1.0, done / total) if total > 0 else 1.0
+    bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+    sys.stderr.write(f"\r  {label:<22} [{bar}] {frac * 100:5.1f}%")
+    if frac >= 1.0:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+class Walk:
+    """One simulated subject walking while a chosen part of the graph runs and is recorded."""
+
+    def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float):
+        self.out, self.env, self.bus, self.rate = out, env, bus, rate
+        self.sim_time = rate != 1.0
+
+    def run(self, name: str, subject: str, seconds: float, seed: int, model: pathlib.Path | None = None,
+            adapter_params: dict | None = None) -> pathlib.Path:
+        logs = self.out / "logs" / name
+        bag = self.out / "bags" / name
+        if bag.exists():
+            shutil.rmtree(bag)
+        common = {"use_sim_time": self.sim_time}
+        procs: list[NodeProcess] = []
+        try:
+            rec_args = ["-o", str(bag), "--topics", *RECORDED] + (["--use-sim-time"] if self.sim_time else [])
+            procs.append(NodeProcess.node("hexo_motion", "recorder", logs, self.env, args=rec_args, params=common))
+            procs.append(NodeProcess.node("hexo_motion", "gait_phase", logs, self.env, params=common))
+            if model is not None:
+                procs.append(NodeProcess.node("hexo_motion", "promp_generator", logs, self.env,
+                                              params={**common, "model_file": str(model)}))
+                procs.append(NodeProcess.node("hexo_motion", "pibb_adapter", logs, self.env, params={
+                    **common, "model_file": str(model), "state_file": str(self.out / "state" / f"{name}.json"),
+                    "resume": False, "seed": seed, **(adapter_params or {})}))
+            time.sleep(3.0)                              # processes up and DDS discovery done
+            for p in procs:
+                if not p.alive():
+                    raise RuntimeError(f"{p.label} exited at start:\n{p.log_tail()}")
+            sim_args = ["--subject", subject, "--seed", str(seed), "--duration", str(seconds)]
+            if self.bus == "virtual":
+                sim = NodeProcess.module("hexo_motion.demo.sim_host", logs, self.env, label="sim_host",
+                                         args=[*sim_args, "--rate", str(self.rate), "--channel", f"hexo_{name}"])
+                procs.append(sim)
+            else:
+                procs.append(NodeProcess.node("hexo_can_bridge", "can_bridge", logs, self.env, params={
+                    **common, "interface": "socketcan", "channel": "vcan0"}))
+                rate_args = ["--rate", str(self.rate)] if self.sim_time else []
+                sim = NodeProcess.node("hexo_sim_node", "sim", logs, self.env, args=[*sim_args, *rate_args],
+                                       params={"interface": "socketcan", "channel": "vcan0"})
+                procs.append(sim)
+            start = time.monotonic()
+            expected = seconds / self.rate
+            while sim.alive():
+                _progress(f"{name} ({subject})", time.monotonic() - start, expected)
+                time.sleep(0.25)
+                if time.monotonic() - start > 3 * expected + 30:
+                    raise RuntimeError(f"simulation of {subject} did not finish in time")
+            _progress(f"{name} ({subject})", expected, expected)
+            if sim.proc.returncode not in (0, None):
+                raise RuntimeError(f"simulator failed (exit {sim.proc.returncode}):\n{sim.log_tail()}")
+            time.sleep(0.5)                              # last messages reach the recorder
+        finally:
+            for p in reversed(procs):                    # recorder last: it finalises the bag
+                p.stop()
+        return bag
+
+
+# ------------------------------------------------------------------------------------------------
+def _series(bag: pathlib.Path):
+    """Arrays the report needs from a test walk's bag."""
+    from ..bag.reader import BagReader
+    reader = BagReader(bag)
+    ref_t, ref_q, js_t, js_q, strikes, updates, gt_t, gt_rate = [], [], [], [], [], [], [], []
+    for topic, msg, _t in ((m.topic, reader.deserialize(m), m.log_time) for m in reader.messages(
+            ["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation", "/hexo/gait_phase"])):
+        if topic == "/hexo/reference":
+            names = list(msg.joint_names)
+            ref_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            ref_q.append([msg.position[names.index(j)] for j in LEFT])
+        elif topic == "/hexo/joint_states":
+            names = list(msg.name)
+            js_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            js_q.append([msg.position[names.index(j)] for j in LEFT])
+        elif topic == "/hexo/gait_events":
+            if msg.leg == "left" and msg.type == msg.HEEL_STRIKE and msg.accepted:
+                strikes.append(msg.event_time.sec + msg.event_time.nanosec * 1e-9)
+        elif topic == "/hexo/adaptation":
+            updates.append(msg.update_time)
+        elif topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
+            gt_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            gt_rate.append(msg.phase_rate)
+    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, js_t=js_t, js_q=js_q,
+                                                        strikes=strikes, updates=updates, phase_t=gt_t,
+                                                        phase_rate=gt_rate).items()}
+
+
+def analyse(bag: pathlib.Path) -> dict:
+    s = _series(bag)
+    if s["ref_t"].size < 10 or s["strikes"].size < 3:
+        raise RuntimeError(f"{bag}: too little data to evaluate ({s['ref_t'].size} references, "
+                           f"{s['strikes'].size} left heel strikes)")
+    # Cycles fully driven by the reference: from the first strike after the reference started.
+    strikes = s["strikes"][s["strikes"] >= s["ref_t"][0]]
+    r = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    summary = summarize(r)
+    return {"per_cycle_rmse": r.tolist(), "before": summary.before.tolist(), "after": summary.after.tolist(),
+            "convergence": summary.convergence.tolist(), "cycles": summary.cycles,
+            "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
+            "updates": int(s["updates"].size), "series": s, "strikes": strikes}
+
+
+def table3(rows: list[tuple[str, str, dict]]) -> str:
+    lines = ["| subject | note | cycles | RMSE before (hip/knee, rad) | RMSE after (hip/knee, rad) | "
+             "convergence cycle (hip/knee) | update time (ms, median) |",
+             "|---|---|---|---|---|---|---|"]
+    for subject, note, a in rows:
+        b, f, c = a["before"], a["after"], a["convergence"]
+        lines.append(f"| {subject} | {note} | {a['cycles']} | {b[0]:.3f}/{b[1]:.3f} | {f[0]:.3f}/{f[1]:.3f} | "
+                     f"{c[0]}/{c[1]} | {a['update_time_ms']:.2f} |")
+    return "\n".join(lines)
+
+
+def plot_adaptation(result: dict, path: pathlib.Path, title: str, speed: bool = False) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    s = result["series"]
+    t0 = result["strikes"][0]
+    t_end = result["strikes"][min(len(result["strikes"]) - 1, 12)]
+    rows = 3 if speed else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(11, 2.6 * rows), sharex=True)
+    for ax, j, label in zip(axes, range(2), ("left hip", "left knee")):
+        sel_r = (s["ref_t"] >= t0) & (s["ref_t"] <= t_end)
+        sel_m = (s["js_t"] >= t0) & (s["js_t"] <= t_end)
+        ax.plot(s["js_t"][sel_m] - t0, s["js_q"][sel_m, j], "k", lw=1.2, label="actual (encoder)")
+        ax.plot(s["ref_t"][sel_r] - t0, s["ref_q"][sel_r, j], "r", lw=1.0, label="ProMP-PI$^{BB}$ reference")
+        for hs in result["strikes"]:
+            if t0 <= hs <= t_end:
+                ax.axvline(hs - t0, color="0.8", lw=0.6)
+        ax.set_ylabel(f"{label} (rad)")
+        ax.legend(loc="upper right", fontsize=8)
+    if speed:
+        sel = (s["phase_t"] >= t0) & (s["phase_t"] <= t_end)
+        axes[2].plot(s["phase_t"][sel] - t0, 60.0 * s["phase_rate"][sel], "b")
+        axes[2].set_ylabel("cadence estimate\n(strides/min)")
+    axes[-1].set_xlabel("time since the first adapted heel strike (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="hexo-demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/demo", help="output folder (bags, plots, report)")
+    ap.add_argument("--train-seconds", type=float, default=25.0, help="walk of each training subject (s)")
+    ap.add_argument("--test-seconds", type=float, default=20.0, help="walk of each new subject (s)")
+    ap.add_argument("--rate", type=float, default=1.0, help="simulation speed x real time (!= 1: use_sim_time)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200))
+    if native_vcan():
+        bus = "socketcan"
+        _say("CAN: native SocketCAN vcan0 found: simulator and bridge run as separate processes on it.")
+    else:
+        bus = "virtual"
+        _say("CAN: this kernel has no SocketCAN vcan0 (on Linux: `sudo modprobe vcan && sudo ip link add vcan0 "
+             "type vcan && sudo ip link set up vcan0`); using python-can's in-process virtual bus instead "
+             "(simulator and bridge share one process).")
+    _say(f"DDS: shared-memory transport only, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; outputs in {out}")
+    walk = Walk(out, env, bus, args.rate)
+
+    _say("\n[1/3] Training subjects walk in zero-force mode (recorded to MCAP)")
+    train_bags = [walk.run(f"train_{i + 1}", subj, args.train_seconds, args.seed + i)
+                  for i, subj in enumerate(TRAIN_SUBJECTS)]
+
+    _say("\n[2/3] Learning the ProMP offline from the training bags")
+    from ..core import promp_io
+    from ..offline.learn import learn_from_bags
+    model, report = learn_from_bags([str(b) for b in train_bags], progress=sys.stderr)
+    model_path = out / "model.json"
+    promp_io.save(model, model_path)
+    _say(str(report))
+    try:
+        from ..offline.learn import plot_learned
+        plot_learned(model, report, out / "fig7_learned_promp.png")
+    except ImportError:
+        pass
+
+    _say("\n[3/3] New subjects walk with the ProMP generator and the PI^BB adapter online")
+    rows, results = [], {}
+    for i, (subj, note) in enumerate(TEST_SUBJECTS):
+        bag = walk.run(f"test_{i + 1}_{subj}", subj, args.test_seconds, args.seed + 10 + i, model=model_path)
+        res = analyse(bag)
+        rows.append((subj, note, res))
+        results[subj] = {k: v for k, v in res.items() if k not in ("series", "strikes")}
+    plot_adaptation(rows[0][2], out / "fig8_adaptation.png", f"Adaptation, {rows[0][0]} (cf. paper Fig. 8)")
+    plot_adaptation(rows[2][2], out / "fig9_speed_change.png", f"Speed changes, {rows[2][0]} (cf. paper Fig. 9)",
+                    speed=True)
+    table = table3(rows)
+    defs = "\n".join(f"- {k}: {v.format(tail=5, tolerance=0.2)}" for k, v in DEFINITIONS.items())
+    text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; rate {args.rate} x real time.\n\n"
+            f"{table}\n\nDefinitions:\n{defs}\n\nPaper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, "
+            f"0.065/0.089, 0.057/0.061 rad; convergence at the 3rd-5th cycle.\n")
+    (out / "results.md").write_text(text)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    _say("\n" + text)
+    _say(f"bags: {out / 'bags'}   plots: {out}/fig*.png   report: {out / 'results.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
