@@ -25,9 +25,11 @@ y = A w + b. Rolling out K candidate weight vectors is then one matmul, exactly 
 integrations (tested); this is what PI^2 rollouts use, so the ProMP/DMP timing comparison measures
 the optimisers and not a Python ODE loop.
 
-Kernel width h: Ijspeert et al. leave it to the user; the default h = 2.5 N keeps the kernel width
-proportional to the spacing 2 pi / N (up to the sqrt), a common choice. `hexo-bench paper` also
-reports the best width per N.
+Kernel width h: Ijspeert et al. leave it to the user. Default h = 2.5 N: the kernel's standard
+deviation (about 1/sqrt(h) rad) then shrinks like 1/sqrt(N), slower than the spacing 2 pi / N, so
+neighbours overlap more as N grows - smooth forcing terms, but LWR's kernel averaging blurs fine
+detail at large N. `hexo-bench paper` reports the best width per N next to the default (for the
+paper's Eq. 17 it is far narrower at large N).
 """
 from __future__ import annotations
 
