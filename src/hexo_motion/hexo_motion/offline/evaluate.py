@@ -1,0 +1,260 @@
+"""Replay a held-out walk through the gait-phase and adapter logic; report like paper Table 3.
+
+What runs is the live graph's code, without the transport:
+
+* segmentation.py: heel strikes from the shoe forces with core.gait_events (the gait-phase node),
+  cycles checked with online_adapter.validate_cycle (the adapter node);
+* ProMP-PI^BB: one :class:`~hexo_motion.core.online_adapter.LegAdapter` per leg, built exactly like
+  nodes/pibb_adapter_node.py builds it (mean = the leg's block of the model mean, exploration
+  covariance = the leg's block of the model covariance, the node's AdapterConfig, RNG streams
+  SeedSequence(seed).spawn(2) in leg order left, right), ``update_on_cycle`` at every cycle;
+* DMP-PI^2 baseline side by side: per leg one rhythmic DMP per joint (N = 20, the paper's
+  choice) fitted to the mean training cycle stored in the model, PI^2 (core.pi2, K = the same
+  number of rollouts, per-step costs Eq. 13 against the same resampled measured cycle, same
+  number of iterations per cycle), exploration covariance = covariance of the DMP weights of the
+  training cycles (learn.py).
+
+Definitions (printed with every report):
+
+* R of cycle c (per joint) = Eq. 14 RMSE between the reference IN EFFECT during cycle c (weights
+  after the updates on all earlier cycles; what the generator sent) and the measured cycle c, on
+  the E phase steps. This is the adapter's ``cost_before`` of the update on cycle c: an
+  out-of-sample error, never the in-sample fit of the update itself.
+* before adaptation = R of the first usable cycle (the offline model's mean trajectory).
+* after adaptation = median R over the last 5 usable cycles.
+* convergence cycle = the first cycle c from which the running median of R over cycles c..c+2
+  stays at or below 1.1 x the after-adaptation level until the end of the walk (1 = already at
+  the final level on the first cycle; "-" = never, or fewer than 6 usable cycles). Step-to-step
+  variability of a real wearer makes single-cycle R noisy, hence the 3-cycle median.
+* update time = median computation time of one update (ms).
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+
+from ..core.online_adapter import AdapterConfig, CycleRejected, LegAdapter
+from ..core.pi2 import PI2, PI2Config
+from ..core.policies import DMPPolicy, TrackingTask
+from ..core.costs import trajectory_rmse
+from ..core.cycles import resample_cycle
+from .importer import LEG_NAME, LEGS
+from .segmentation import detect_cycles, leg_cycles, leg_of, read_walk
+
+AFTER_WINDOW = 5
+CONV_WINDOW = 3
+CONV_TOLERANCE = 0.10
+DEFINITIONS = {
+    "R": "Eq. 14 RMSE (rad) of the reference in effect during a cycle (weights after all earlier "
+         "updates) against the measured cycle, E phase steps",
+    "before": "R of the first usable cycle (offline model / initial DMP)",
+    "after": f"median R over the last {AFTER_WINDOW} usable cycles",
+    "convergence": (f"first cycle from which the running median of R over {CONV_WINDOW} cycles stays "
+                    f"<= {1 + CONV_TOLERANCE:.1f} x the after-adaptation level to the end of the walk "
+                    f"('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
+    "update_time": "median computation time of one update (ms)",
+}
+
+
+def series_summary(r) -> dict:
+    """before / after / convergence cycle / improvement of one joint's R series (module doc)."""
+    r = np.asarray(r, dtype=float)
+    n = r.size
+    if n == 0:
+        return {"before": math.nan, "after": math.nan, "convergence_cycle": None, "improvement": math.nan,
+                "cycles": 0}
+    before = float(r[0])
+    after = float(np.median(r[-AFTER_WINDOW:])) if n > 1 else math.nan
+    conv = None
+    if n > AFTER_WINDOW:
+        level = (1.0 + CONV_TOLERANCE) * after
+        smooth = np.array([np.median(r[c:c + CONV_WINDOW]) for c in range(n - CONV_WINDOW + 1)])
+        above = np.flatnonzero(smooth > level)
+        conv = 1 if above.size == 0 else int(above[-1]) + 2
+        if conv > smooth.size:
+            conv = None
+    return {"before": before, "after": after, "convergence_cycle": conv,
+            "improvement": (before - after) / before if before > 0 else math.nan, "cycles": int(n)}
+
+
+def _leg_blocks(model, leg: str):
+    idx = [k for k, j in enumerate(model.joint_names) if leg_of(j) == leg]
+    n = model.num_basis
+    flat = (np.array(idx)[:, None] * n + np.arange(n)).reshape(-1)
+    return idx, flat
+
+
+def node_adapters(model, config: AdapterConfig, seed: int = 0) -> dict:
+    """LegAdapters exactly as pibb_adapter_node builds them (leg block of mean and covariance)."""
+    seeds = np.random.SeedSequence(int(seed)).spawn(len(LEGS))
+    out = {}
+    for leg, s in zip(LEGS, seeds):
+        idx, flat = _leg_blocks(model, leg)
+        if not idx:
+            continue
+        out[leg] = LegAdapter(LEG_NAME[leg], [model.joint_names[k] for k in idx], model.basis,
+                              model.mean_w[flat], model.cov_w[np.ix_(flat, flat)], config,
+                              rng=np.random.default_rng(s))
+    return out
+
+
+class DmpBaseline:
+    """DMP-PI^2 for one leg (module docstring), with the LegAdapter-like update_on_resampled."""
+
+    def __init__(self, mean_cycle: np.ndarray, weight_cov: np.ndarray, config: AdapterConfig, num_basis: int,
+                 rng=None):
+        target_e = config.num_steps
+        if mean_cycle.shape[0] != target_e:
+            mean_cycle = resample_cycle(mean_cycle, target_e)
+        self.config = config
+        self.policy = DMPPolicy.from_trajectory(mean_cycle.T, num_basis=num_basis)
+        self.opt = PI2(self.policy.initial_parameters, weight_cov, self.policy.basis_values,
+                       PI2Config(num_rollouts=config.pibb.num_rollouts), rng=rng)
+
+    def update_on_resampled(self, desired: np.ndarray):
+        task = TrackingTask(desired.T)
+        start = time.perf_counter()
+        before = trajectory_rmse(self.policy.trajectory(self.opt.mean), desired.T)
+        for _ in range(self.config.iterations_per_cycle):
+            _eps, cand = self.opt.ask()
+            self.opt.tell(task.step_costs(self.policy.rollouts(cand)))
+        after = trajectory_rmse(self.policy.trajectory(self.opt.mean), desired.T)
+        return before, after, time.perf_counter() - start
+
+
+def dmp_baselines(model, config: AdapterConfig, seed: int = 0) -> dict | None:
+    data = model.metadata.get("dmp_baseline")
+    if not data:
+        return None
+    seeds = np.random.SeedSequence(int(seed) + 1_000_003).spawn(len(LEGS))
+    mean_cycle = np.asarray(data["mean_cycle"], dtype=float)
+    out = {}
+    for leg, s in zip(LEGS, seeds):
+        idx, _ = _leg_blocks(model, leg)
+        if not idx or leg not in data["weight_cov"]:
+            continue
+        out[leg] = DmpBaseline(mean_cycle[:, idx], np.asarray(data["weight_cov"][leg]), config,
+                               int(data["num_basis"]), rng=np.random.default_rng(s))
+    return out
+
+
+def _short(joint: str) -> str:
+    return joint.split("_", 1)[1] if "_" in joint else joint
+
+
+def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True) -> dict:
+    """Evaluate a BagWalk (see evaluate_bag)."""
+    config = config or AdapterConfig()
+    spans, source = detect_cycles(walk)
+    cycles = leg_cycles(walk, spans, config)
+    adapters = node_adapters(model, config, seed)
+    dmps = dmp_baselines(model, config, seed) if baseline else None
+    legs_out = {}
+    for leg, adapter in adapters.items():
+        rows, rejected = [], []
+        for c in cycles.get(leg, []):
+            if not c.usable:
+                rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": c.reason})
+                continue
+            try:
+                res = adapter.update_on_cycle(c.times, c.q, c.span.t_start, c.span.t_end, cycle_index=c.span.index)
+            except CycleRejected as why:                      # cannot happen after leg_cycles; kept honest
+                rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": str(why)})
+                continue
+            row = {"cycle": c.span.index, "t_start": c.span.t_start, "duration": c.span.t_end - c.span.t_start,
+                   "promp": {"before": res.cost_before.tolist(), "after": res.cost_after.tolist(),
+                             "update_time": res.update_time, "converged_flag": bool(res.converged)}}
+            if dmps and leg in dmps:
+                b, a, dt = dmps[leg].update_on_resampled(c.resampled)
+                row["dmp"] = {"before": b.tolist(), "after": a.tolist(), "update_time": dt}
+            rows.append(row)
+        summary = {}
+        for method in ("promp", "dmp"):
+            if not rows or method not in rows[0]:
+                continue
+            r = np.array([row[method]["before"] for row in rows])          # (n, J_leg)
+            summary[method] = {
+                _short(j): series_summary(r[:, k]) | {
+                    "update_time_ms": float(np.median([row[method]["update_time"] for row in rows]) * 1e3)}
+                for k, j in enumerate(adapter.joint_names)}
+        legs_out[leg] = {"joints": adapter.joint_names, "cycles": rows, "rejected": rejected, "summary": summary}
+    return {"bag": walk.name, "subject": walk.subject, "custom_data": walk.custom_data, "event_source": source,
+            "seed": seed, "config": {"num_steps": config.num_steps, "iterations_per_cycle": config.iterations_per_cycle,
+                                     "exploration_scale": config.exploration_scale,
+                                     "num_rollouts": config.pibb.num_rollouts},
+            "definitions": DEFINITIONS, "legs": legs_out}
+
+
+def evaluate_bag(model, bag_path, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True) -> dict:
+    """Replay one bag through the gait-phase core + LegAdapter (and the DMP-PI^2 baseline).
+
+    Returns a JSON-serialisable dict: per leg the per-cycle R before/after of both methods, the
+    refused cycles with reasons, and per joint the Table-3 summary (module docstring)."""
+    return evaluate_walk(model, read_walk(bag_path, model.joint_names), config, seed, baseline)
+
+
+# ----------------------------------------------------------------------------- formatting
+def _pair(summary: dict, key: str, fmt: str) -> str:
+    vals = []
+    for j in ("hip", "knee"):
+        v = summary.get(j, {}).get(key)
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            vals.append("-")
+        elif key == "convergence_cycle":
+            vals.append(_ordinal(v))
+        else:
+            vals.append(format(v, fmt))
+    return "/".join(vals)
+
+
+def _ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
+TABLE_HEADER = ("| subject | leg | cycles | before DMP | before ProMP | after DMP-PI2 | after ProMP-PIBB | "
+                "conv. DMP-PI2 | conv. ProMP-PIBB | update ms DMP/ProMP |")
+
+
+def table_row(label: str, leg: str, result_leg: dict) -> str:
+    s = result_leg["summary"]
+    p, d = s.get("promp", {}), s.get("dmp", {})
+    n = len(result_leg["cycles"])
+    ms = lambda m: np.median([m[j]["update_time_ms"] for j in m]) if m else math.nan  # noqa: E731
+    return (f"| {label} | {leg} | {n} | {_pair(d, 'before', '.3f')} | {_pair(p, 'before', '.3f')} | "
+            f"{_pair(d, 'after', '.3f')} | {_pair(p, 'after', '.3f')} | {_pair(d, 'convergence_cycle', '')} | "
+            f"{_pair(p, 'convergence_cycle', '')} | {ms(d):.2f}/{ms(p):.2f} |")
+
+
+def format_report(results: list, legs=("L", "R")) -> str:
+    """Markdown Table-3-like report (hip/knee per cell) of evaluate_bag results, with definitions."""
+    lines = [TABLE_HEADER, "|" + "---|" * (TABLE_HEADER.count("|") - 1)]
+    for res in results:
+        for leg in legs:
+            if leg in res["legs"]:
+                lines.append(table_row(res["bag"], leg, res["legs"][leg]))
+    lines.append("")
+    lines.append("RMSE in rad, hip/knee. Definitions:")
+    for k, v in DEFINITIONS.items():
+        lines.append(f"- {k}: {v}")
+    rej = [(res["bag"], leg, r) for res in results for leg, lg in res["legs"].items() for r in lg["rejected"]]
+    if rej:
+        lines.append(f"- refused cycles: {len(rej)} (" + "; ".join(
+            f"{b}:{leg}{r['cycle']} {r['reason']}" for b, leg, r in rej[:5]) + (" ..." if len(rej) > 5 else "") + ")")
+    return "\n".join(lines)
+
+
+def to_json(results) -> str:
+    def clean(x):
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, (np.floating, float)):
+            return float(x) if math.isfinite(x) else None
+        if isinstance(x, np.integer):
+            return int(x)
+        return x
+    return json.dumps(clean(results), indent=1)
