@@ -27,6 +27,7 @@ setup(
     entry_points={
         "console_scripts": [
         "hexo-bench = hexo_motion.bench.cli:main",
+        "hexo-gait-validate = hexo_motion.bench.gait_detection:main",
         "gait_phase = hexo_motion.nodes.gait_phase_node:main",
         "promp_generator = hexo_motion.nodes.promp_generator_node:main",
         "pibb_adapter = hexo_motion.nodes.pibb_adapter_node:main",

@@ -275,6 +275,8 @@ class ForceEventDetector:
                     self._seen_unloaded = True
                     if self.body_weight is None:
                         self._peaks.append(self._stance_peak)
+                    events.append(GaitEvent(t_off, self.leg, TOE_OFF, True, False,
+                                            "contact start not observed", math.nan, t, "force"))
                     return events
                 if contact < self.min_contact_s:
                     events.append(GaitEvent(t_off, self.leg, TOE_OFF, False, False,
