@@ -51,7 +51,9 @@ subjects:
     weight_kg: 70.0
     speed_schedule: [[0.0, 1.35]]
     hip_gain: 0.98
-    knee_gain: 1.02
+    knee_gain: 1.1
+    knee_loading_gain: 1.3
+    hip_offset_rad: -0.04
     signature_seed: 4
   new_short_light:
     description: "Unlike the training subjects: short and light (female, 24 y, 155 cm, 48 kg), quicker shorter steps, larger hip range, less knee flexion, more upright."
@@ -62,10 +64,10 @@ subjects:
     speed_schedule: [[0.0, 1.05]]
     cadence_scale: 1.06
     hip_gain: 1.15
-    knee_gain: 0.88
+    knee_gain: 0.84
     knee_loading_gain: 0.7
-    hip_offset_rad: 0.07
-    knee_offset_rad: -0.03
+    hip_offset_rad: 0.09
+    knee_offset_rad: -0.02
     signature_rad: 0.05
     signature_seed: 5
   new_older_unstable:
@@ -75,9 +77,9 @@ subjects:
     weight_kg: 78.0
     speed_schedule: [[0.0, 0.95]]
     hip_gain: 0.9
-    knee_gain: 0.88
+    knee_gain: 0.84
     knee_loading_gain: 0.8
-    hip_offset_rad: 0.05
+    hip_offset_rad: 0.07
     knee_offset_rad: 0.04
     stance_offset: 0.025
     signature_rad: 0.04

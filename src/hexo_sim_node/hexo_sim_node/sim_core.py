@@ -99,6 +99,8 @@ class SimCore:
         self.frame_counts: dict[str, int] = {}
         self.tx_errors = 0
         self.send_timeout = 0.0
+        #: Frame names not sent (a sensor that stopped, for staleness tests); "*" mutes all.
+        self.muted: set[str] = set()
         self.rx_counts: dict[str, int] = {"command": 0, "safe_stop": 0, "rejected": 0, "ignored": 0}
         self._fault_rotation = 0
         self._faults_reported: set = set()
@@ -331,6 +333,8 @@ class SimCore:
             self.truth = self._compute_truth(t)
         cache: dict = {}
         for p in due:
+            if p.name in self.muted or "*" in self.muted:
+                continue
             if p.kind == "fault":
                 vals = self._fault_frame(t, p.period_ticks)
             else:

@@ -75,20 +75,21 @@ _FIELDS = {f.name: f for f in dataclasses.fields(SubjectProfile)}
 
 
 def default_subjects_path() -> pathlib.Path:
-    """config/sim_subjects.yaml: the installed share/ copy, else the source tree's."""
+    """$HEXO_SIM_SUBJECTS, else the source tree's config/ when running from the source tree
+    (so an older installed copy never shadows the file being edited), else share/hexo_sim_node."""
     env = os.environ.get("HEXO_SIM_SUBJECTS")
     if env:
         return pathlib.Path(env)
     here = pathlib.Path(__file__).resolve()
-    candidates = [here.parents[3] / "config" / "sim_subjects.yaml"]  # source tree
+    candidates = [here.parents[2] / ".." / "config" / "sim_subjects.yaml"]  # src/hexo_sim_node/hexo_sim_node
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.insert(0, pathlib.Path(get_package_share_directory("hexo_sim_node")) / "config" / "sim_subjects.yaml")
-    except Exception:  # not installed / no ament index: the source-tree copy is used
+        candidates.append(pathlib.Path(get_package_share_directory("hexo_sim_node")) / "config" / "sim_subjects.yaml")
+    except Exception:  # not installed / no ament index
         pass
     for c in candidates:
         if c.is_file():
-            return c
+            return c.resolve()
     raise FileNotFoundError(f"sim_subjects.yaml not found (looked in {[str(c) for c in candidates]}); set HEXO_SIM_SUBJECTS")
 
 
