@@ -8,6 +8,8 @@
    ``--duration`` s; then SIGINT, and every topic's recorded count is compared with what was sent.
 3. A rate ladder on one JointState topic (``--ladder`` msg/s steps) to find the highest rate
    recorded with zero loss on this machine.
+4. bag_player timing: a 500 Hz bag played at rate 1 and 10 to a listener; error of each arrival
+   against the bag offset / rate (p50/p99/max, ms, includes DDS latency and listener jitter).
 
 The recorder's CPU time (from the child's rusage) is printed so figures from a shared machine
 can be judged. Nothing is asserted: this prints, tests assert correctness.
@@ -136,6 +138,59 @@ def _scenario(node, name, streams, duration, out: pathlib.Path):
     return total_sent / wall, total_sent - total_got
 
 
+def bench_player(out: pathlib.Path, seconds: float = 2.0, hz: float = 500.0) -> None:
+    """Timing error of bag_player: arrival offsets at a listener vs the bag's offsets / rate."""
+    import threading
+
+    import numpy as np
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from .writer import Rosbag2McapWriter
+
+    bag = out / "player_timing"
+    n = int(seconds * hz)
+    stamps = [1_000_000_000 + int(i * 1e9 / hz) for i in range(n)]
+    with Rosbag2McapWriter(bag, fsync=False) as w:
+        w.add_topic("/timing", "sensor_msgs/msg/JointState")
+        for i, t in enumerate(stamps):
+            w.write_message("/timing", JointState(name=["j"], position=[float(i)]), t)
+    for rate in (1.0, 10.0):
+        node = rclpy.create_node("hexo_bag_bench_listener")
+        arrivals = {}
+        node.create_subscription(JointState, "/timing",
+                                 lambda m: arrivals.setdefault(int(m.position[0]), time.monotonic()),
+                                 QoSProfile(depth=1000))
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        running = [True]
+        spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: running[0], False)])
+        spin.start()
+        proc = subprocess.run([sys.executable, "-m", "hexo_motion.nodes.player_node", str(bag),
+                               "--rate", str(rate), "--delay", "1.5", "--clock-rate", "100"],
+                              capture_output=True, text=True)
+        time.sleep(0.3)
+        running[0] = False
+        spin.join()
+        ex.shutdown()
+        node.destroy_node()
+        got = sorted(arrivals)
+        if len(got) < 2:
+            print(f"player rate {rate:g}: nothing received ({proc.stderr.strip()[-200:]})")
+            continue
+        ideal = np.array([(stamps[i] - stamps[got[0]]) / 1e9 / rate for i in got])
+        actual = np.array([arrivals[i] - arrivals[got[0]] for i in got])
+        # Error after removing the common latency (median offset): the jitter of the schedule.
+        lag = actual - ideal
+        err_ms = np.abs(lag - np.median(lag)) * 1e3
+        slope = np.polyfit(ideal, actual, 1)[0]
+        print(f"player rate {rate:>4g}: {len(got)}/{n} msgs at {hz * rate:.0f} msg/s, timing error "
+              f"p50 {np.percentile(err_ms, 50):.2f} ms p99 {np.percentile(err_ms, 99):.2f} ms "
+              f"max {err_ms.max():.2f} ms, wall/bag time slope {slope:.4f}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="hexo-bag-bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=5.0, help="seconds of demo traffic")
@@ -143,10 +198,18 @@ def main(argv=None) -> int:
     p.add_argument("--ladder", type=int, nargs="*", default=[2500, 5000, 10000],
                    help="single-topic rates (msg/s) to try for the zero-loss ceiling")
     p.add_argument("--out", default=None, help="folder for the bags (default: a temp folder)")
+    p.add_argument("--player-only", action="store_true", help="only the bag_player timing figures")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out or tempfile.mkdtemp(prefix="hexo-bag-bench-"))
     out.mkdir(parents=True, exist_ok=True)
     print(f"bags in {out}")
+    if args.player_only:
+        import rclpy
+
+        rclpy.init()
+        bench_player(out)
+        rclpy.shutdown()
+        return 0
     bench_writer(args.writer_messages, out)
 
     import rclpy
@@ -195,6 +258,7 @@ def main(argv=None) -> int:
         pub = node.create_publisher(type(_joint_state(0)), f"/ladder_{rate}", QoSProfile(depth=1000))
         _scenario(node, f"ladder_{rate}", [(pub, float(rate), _joint_state)], min(args.duration, 3.0), out)
     node.destroy_node()
+    bench_player(out)
     rclpy.shutdown()
     return 0
 

@@ -37,6 +37,9 @@ from ..bag.reader import message_class
 from ..bag.writer import DEFAULT_CHUNK_SIZE, Rosbag2McapWriter
 
 
+_BURST = 256  # messages taken per callback at most, so one busy topic cannot starve the others
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="recorder", description=__doc__.split("\n\n")[0])
     p.add_argument("-o", "--output", help="bag folder to create (default rosbag2_<date-time>)")
@@ -107,6 +110,10 @@ class RecorderNode(Node):
             self.set_parameters([Parameter("use_sim_time", value=True)])
         self.writer = writer
         self.selector = selector
+        # rosbag2 stamps with the node clock; without sim time that is the system clock, read
+        # directly (time.time_ns) because rclpy's Clock.now() costs several microseconds.
+        self._now_ns = (lambda clock=self.get_clock(): clock.now().nanoseconds) if use_sim_time \
+            else time.time_ns
         self.qos_depth = qos_depth
         self.queue: collections.deque = collections.deque()
         self.received = 0
@@ -150,14 +157,31 @@ class RecorderNode(Node):
             self.skipped.add(topic)
             return
         qos = bag_qos.subscription_qos_for_offers(offers, depth=self.qos_depth)
-        clock = self.get_clock()
+        now_ns = self._now_ns
         queue = self.queue
+        holder = []
 
         def on_message(data, info, topic=topic):
-            queue.append((topic, data, clock.now().nanoseconds,
-                          info.get("source_timestamp", 0), info.get("publication_sequence_number", 0)))
+            queue.append((topic, data, now_ns(), info.get("source_timestamp", 0),
+                          info.get("publication_sequence_number", 0)))
+            # Take what DDS already holds for this topic right here: one executor wake-up per
+            # burst instead of per message (the executor's wait-set rebuild dominates the cost).
+            handle = holder[0].handle
+            for _ in range(_BURST):
+                try:
+                    with handle:
+                        taken = handle.take_message(cls, True)
+                except Exception:  # handle destroyed at shutdown
+                    return
+                if taken is None:
+                    return
+                data, info = taken
+                queue.append((topic, data, now_ns(), info.get("source_timestamp", 0),
+                              info.get("publication_sequence_number", 0)))
 
-        self.subscribed[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        sub = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        holder.append(sub)
+        self.subscribed[topic] = sub
         self.get_logger().info(f"recording {topic} [{type_name}] "
                                f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})")
 
