@@ -202,3 +202,43 @@ def test_exo_config_errors_are_named():
         ExoParams.from_config({"stifness": 1})
     with pytest.raises(ValueError, match="4 values"):
         ExoParams.from_config({"stiffness_nm_per_rad": [1, 2]})
+
+
+def test_shank_imu_is_the_second_derivative_of_the_leg_kinematics():
+    from hexo_sim_node.imu import ShankImuModel
+
+    prof = get_subject("train_2")
+    w = VirtualWearer(prof, seed=3)
+    pelvis, shank = PelvisImuModel(prof), ShankImuModel(prof, "left")
+    lt, d = 0.245 * prof.height_m, 0.6 * 0.246 * prof.height_m
+
+    def point(t):  # IMU position relative to the hip, sagittal plane (x forward, z up)
+        hip, knee = w.state(t).position[:2]
+        s = hip - knee
+        return np.array([lt * math.sin(hip) + d * math.sin(s), 0.0, -lt * math.cos(hip) - d * math.cos(s)])
+
+    h = 2e-4
+    for t in np.linspace(3.1, 5.3, 9):
+        if abs(t - w.clock.last_step_before(t)[0]) < 3 * h:
+            continue
+        p = pelvis.state(w.clock, t)
+        st = shank.state(w, t, p)
+        acc = (point(t + h) - 2 * point(t) + point(t - h)) / h ** 2 + p.com_acc_world
+        pitch = st.euler[1]
+        r = np.array([[math.cos(pitch), 0, math.sin(pitch)], [0, 1, 0], [-math.sin(pitch), 0, math.cos(pitch)]])
+        np.testing.assert_allclose(st.specific_force, r.T @ (acc + [0, 0, GRAVITY]), atol=0.05)
+        vel = w.state(t).velocity
+        assert st.angular_rate[1] == pytest.approx(-(vel[0] - vel[1]))
+
+
+def test_shank_gyro_peaks_in_mid_swing():
+    from hexo_sim_node.imu import ShankImuModel
+
+    prof = get_subject("train_1")
+    w = VirtualWearer(prof, seed=3)
+    pelvis, shank = PelvisImuModel(prof), ShankImuModel(prof, "left")
+    for s in w.clock.strides_between(LEFT, 2.0, 8.0):
+        ts = s.t_heel_strike + np.linspace(0, 1, 100, endpoint=False) * s.duration
+        forward = [-shank.state(w, t, pelvis.state(w.clock, t)).angular_rate[1] for t in ts]
+        z_peak = np.argmax(forward) / 100
+        assert s.stance_fraction < z_peak < 0.9

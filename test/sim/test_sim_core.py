@@ -215,3 +215,43 @@ def test_ground_truth_events_match_the_timeline():
     tr = sim.truth
     assert tr.last_heel_strike[0] == max(t for t, leg, k in hs if leg == 0)
     assert np.all(tr.last_toe_off <= tr.t) and np.all(tr.last_heel_strike <= tr.t)
+
+
+def test_muted_frames_stop_and_resume():
+    sim = SimCore("train_1", seed=7, protocol=_proto())
+    sim.run_for(0.1)
+    before = dict(sim.frame_counts)
+    sim.muted = {"SHOE_L"}
+    sim.run_for(0.1)
+    assert sim.frame_counts["SHOE_L"] == before["SHOE_L"]
+    assert sim.frame_counts["SHOE_R"] == before["SHOE_R"] + 20
+    sim.muted = set()
+    sim.run_for(0.1)
+    assert sim.frame_counts["SHOE_L"] == before["SHOE_L"] + 20
+
+
+def test_shank_imu_on_the_bus():
+    proto = _proto()
+    sim = SimCore("train_1", seed=7, protocol=_proto(), noise_scale=0.0, imu_location="left_shank")
+    for _ in range(50):
+        for m in sim.step():
+            d = proto.decode_message(m)
+            if d.name == "IMU_GYRO":
+                v = sim.truth.wearer.velocity
+                assert d.values["gyro_y"] == pytest.approx(-(v[0] - v[1]), abs=0.0005 + 1e-9)
+    with pytest.raises(ValueError, match="imu_location"):
+        SimCore("train_1", protocol=proto, imu_location="head")
+
+
+def test_assist_mode_moves_the_joint_toward_the_reference():
+    proto = _proto()
+    sim = SimCore("train_1", seed=7, protocol=_proto(), noise_scale=0.0, mode="assist")
+    sim.run_for(0.15)
+    fid, data = proto.encode_command("left_hip", 0.9, 0.0)
+    sim.receive_frame(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    sim.run_for(0.002)  # the truth is refreshed on ticks with frames due (every 2 ms at least)
+    tr = sim.truth
+    a = sim.exo.params.assist_fraction
+    assert tr.exo_mode == MODES["ASSIST"]
+    assert tr.joints.position[0] == pytest.approx(tr.wearer.position[0] + a * (0.9 - tr.wearer.position[0]))
+    assert tr.joints.position[1] == tr.wearer.position[1]  # no reference on the knee

@@ -104,3 +104,44 @@ class BackForceSensors:
         """(forces (3, 3) N, torques (3, 3) Nm), one row per sensor."""
         f = np.tile(self.mass / 3.0 * specific_force_body, (3, 1))
         return f, np.cross(self.levers, f)
+
+
+class ShankImuModel:
+    """An IMU strapped to one shank (the gyroscope the gait-phase node can fall back on).
+
+    Sagittal two-link leg hanging from the hip (which moves like the pelvis model's centre of
+    mass): thigh angle from vertical = hip flexion, shank angle theta_s = hip - knee (> 0 = foot
+    ahead of the knee); segment lengths 0.245 H and 0.246 H (Winter's anthropometric table), the
+    IMU 60 % of the way down the shank. IMU frame: z along the shank toward the knee, x forward,
+    y to the left, so pitch = -theta_s and gyro_y = -d theta_s / dt (negative while the shank
+    swings forward). Angular accelerations are central differences of the wearer's analytic
+    velocities (h = 1 ms).
+    """
+
+    def __init__(self, profile: SubjectProfile, side: str = "left", position_on_shank: float = 0.6):
+        if side not in ("left", "right"):
+            raise ValueError(f"shank IMU side must be 'left' or 'right', got {side!r}")
+        self.profile = profile
+        self.leg = 0 if side == "left" else 1
+        self.thigh = 0.245 * profile.height_m
+        self.d = position_on_shank * 0.246 * profile.height_m
+        self.h = 1e-3
+
+    def state(self, wearer, t: float, pelvis: ImuState) -> ImuState:
+        i = 2 * self.leg
+        now, before, after = wearer.state(t), wearer.state(t - self.h), wearer.state(t + self.h)
+        th_t, th_s = now.position[i], now.position[i] - now.position[i + 1]
+        w_t, w_s = now.velocity[i], now.velocity[i] - now.velocity[i + 1]
+        acc_t = (after.velocity[i] - before.velocity[i]) / (2 * self.h)
+        acc_s = acc_t - (after.velocity[i + 1] - before.velocity[i + 1]) / (2 * self.h)
+
+        def seg(length, th, w, al):  # acceleration of a point on a segment hanging at angle th
+            return length * np.array([al * math.cos(th) - w * w * math.sin(th), 0.0, al * math.sin(th) + w * w * math.cos(th)])
+
+        acc = pelvis.com_acc_world + seg(self.thigh, th_t, w_t, acc_t) + seg(self.d, th_s, w_s, acc_s)
+        pitch = -th_s
+        rot = rotation_from_euler(0.0, pitch, 0.0)
+        f_body = rot.T @ (acc + np.array([0.0, 0.0, GRAVITY]))
+        return ImuState(specific_force=f_body, angular_rate=np.array([0.0, -w_s, 0.0]),
+                        quaternion=quaternion_from_euler(0.0, pitch, 0.0), com_acc_world=pelvis.com_acc_world,
+                        euler=np.array([0.0, pitch, 0.0]))

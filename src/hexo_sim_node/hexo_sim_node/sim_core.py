@@ -36,7 +36,7 @@ from hexo_can_bridge.protocol import (ChecksumError, DlcError, FrameError, HLC_N
 from .fast_codec import SensorEncoder
 from .exoskeleton import FAULTS, MODES, N_JOINTS, ExoParams, Exoskeleton, JointOutput
 from .gait_clock import LEFT, RIGHT
-from .imu import BackForceSensors, ImuState, PelvisImuModel
+from .imu import BackForceSensors, ImuState, PelvisImuModel, ShankImuModel
 from .shoes import ShoeModel
 from .subjects import SubjectProfile, get_subject, load_config
 from .wearer import JOINTS, VirtualWearer, WearerState
@@ -51,7 +51,8 @@ class GroundTruth:
     wearer: WearerState             # true angles the wearer produces, phases, strides
     joints: JointOutput             # actual joint angles, interaction torque, measured values, reference
     shoe_forces: np.ndarray         # (2, 2) N noise-free [[heel_L, fore_L], [heel_R, fore_R]]
-    imu: ImuState
+    imu: ImuState                   # the IMU the bus carries (pelvis or a shank, see imu_location)
+    pelvis: ImuState                # pelvis motion (drives the shoe load and the back sensors)
     last_heel_strike: np.ndarray    # (2,) s, last heel strike <= t per leg
     last_toe_off: np.ndarray        # (2,) s, last toe-off <= t per leg
     exo_mode: int                   # EXO_STATUS.mode value
@@ -73,7 +74,7 @@ class SimCore:
     def __init__(self, subject: str | SubjectProfile = "normative", seed: int = 0, bus=None,
                  protocol: Protocol | None = None, mode: str = "zero_force", noise_scale: float = 1.0,
                  dt: float | None = None, subjects_path=None, exo_params: ExoParams | None = None,
-                 time_offset: float = 0.0):
+                 time_offset: float = 0.0, imu_location: str = "pelvis"):
         self.profile = subject if isinstance(subject, SubjectProfile) else get_subject(subject, subjects_path)
         if exo_params is None:
             exo_params = ExoParams.from_config(load_config(subjects_path).get("exoskeleton"))
@@ -89,6 +90,10 @@ class SimCore:
         self.exo = Exoskeleton(exo_params, mode=mode, rng=self._rng, noise_scale=noise_scale)
         self.shoes = ShoeModel(self.profile.weight_kg)
         self.imu_model = PelvisImuModel(self.profile)
+        if imu_location not in ("pelvis", "left_shank", "right_shank"):
+            raise ValueError(f"imu_location must be 'pelvis', 'left_shank' or 'right_shank', got {imu_location!r}")
+        self.imu_location = imu_location
+        self.shank_imu = ShankImuModel(self.profile, imu_location.split("_")[0]) if imu_location != "pelvis" else None
         self.back_sensors = BackForceSensors()
         self._check_protocol()
         self._build_schedule(dt)
@@ -215,8 +220,9 @@ class SimCore:
     def _compute_truth(self, t: float) -> GroundTruth:
         ws = self.wearer.state(t)
         joints = self.exo.step(t, ws.position, ws.velocity)
-        imu = self.imu_model.state(self.wearer.clock, t)
-        shoes = self.shoes.forces(self.wearer.clock, t, imu.com_acc_world[2])
+        pelvis = self.imu_model.state(self.wearer.clock, t)
+        shoes = self.shoes.forces(self.wearer.clock, t, pelvis.com_acc_world[2])
+        imu = pelvis if self.shank_imu is None else self.shank_imu.state(self.wearer, t, pelvis)
         last_hs = ws.heel_strike_time.copy()
         last_to = np.empty(2)
         for leg in (LEFT, RIGHT):
@@ -228,7 +234,7 @@ class SimCore:
         if t >= self._events_until:
             self.events.extend(self.wearer.clock.events_between(self._events_until, t + 1e-12))
             self._events_until = t + 1e-12
-        return GroundTruth(t=t, subject=self.profile.name, wearer=ws, joints=joints, shoe_forces=shoes, imu=imu,
+        return GroundTruth(t=t, subject=self.profile.name, wearer=ws, joints=joints, shoe_forces=shoes, imu=imu, pelvis=pelvis,
                            last_heel_strike=last_hs, last_toe_off=last_to, exo_mode=self.exo.state)
 
     # -------------------------------------------------------------------------------- encode
@@ -259,7 +265,7 @@ class SimCore:
             return {ff.signal(a): v[i] for i, a in enumerate("xyz")}
         if kind in ("wrench_force", "wrench_torque"):
             if "wrench" not in cache:
-                cache["wrench"] = self.back_sensors.wrenches(truth.imu.specific_force)
+                cache["wrench"] = self.back_sensors.wrenches(truth.pelvis.specific_force)
             forces, torques = cache["wrench"]
             i = [w.name for w in m.wrenches].index(sub)
             w = m.wrenches[i]

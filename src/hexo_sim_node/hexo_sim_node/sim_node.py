@@ -17,7 +17,8 @@ Time base: simulation time t = 0 at start maps to ROS time `start_time` (default
 clock at start), so CAN frame timestamps, /clock and ground-truth stamps share one clock.
 
 Command-line shortcuts (override the parameters): --subject NAME --seed N --mode M --duration S
---steps N --rate R --fast (= real_time false) --interface I --channel C.
+--steps N --rate R --fast (= real_time false) --interface I --channel C --noise-scale X
+--imu-location pelvis|left_shank|right_shank (where the bus's one IMU sits).
 """
 from __future__ import annotations
 
@@ -85,7 +86,7 @@ class SimNode(Node):
             "mode": "zero_force", "real_time": True, "rate": 1.0, "noise_scale": 1.0,
             "duration": 0.0, "steps": 0, "gt_rate_hz": 500.0, "clock_rate_hz": 1000.0,
             "publish_clock": False, "subjects_file": "", "dbc_file": "", "mapping_file": "",
-            "ground_truth_topic": "/hexo/sim/ground_truth", "start_time": -1.0,
+            "ground_truth_topic": "/hexo/sim/ground_truth", "start_time": -1.0, "imu_location": "pelvis",
         }
         for name, default in p.items():
             self.declare_parameter(name, default)
@@ -103,7 +104,7 @@ class SimNode(Node):
         try:
             self.sim = SimCore(subject=g["subject"], seed=int(g["seed"]), bus=self.bus, protocol=protocol, mode=g["mode"],
                                noise_scale=float(g["noise_scale"]), subjects_path=g["subjects_file"] or None,
-                               time_offset=self.time_offset)
+                               time_offset=self.time_offset, imu_location=g["imu_location"])
         except Exception:
             self.bus.shutdown()
             raise
@@ -196,6 +197,7 @@ def _parse_cli(argv):
     ap.add_argument("--interface")
     ap.add_argument("--channel")
     ap.add_argument("--noise-scale", type=float, dest="noise_scale")
+    ap.add_argument("--imu-location", dest="imu_location", choices=["pelvis", "left_shank", "right_shank"])
     args, rest = ap.parse_known_args(argv)
     overrides = {k: v for k, v in vars(args).items() if v is not None and k != "fast"}
     if args.fast or args.rate is not None:
