@@ -1,0 +1,160 @@
+"""Continuous gait phase: linear between strikes with slope 1/T, monotonic, in [0, 1), clipped when
+the strike is late, re-anchored at the strike instant, robust to a missed strike, and following a
+cadence step in a number of cycles given in closed form (median of 3: 2 cycles; EWMA a: the error
+after n cycles is (1 - a)^n of the step)."""
+import math
+
+import numpy as np
+import pytest
+
+from hexo_motion.core.gait_events import (ForceEventDetector, GaitEvent, LegEventTracker,
+                                          StrikeValidator)
+from hexo_motion.core.gait_phase import GaitPhaseTracker, PhaseEstimator, phase_from_events
+
+
+def strike(t, dt=math.nan, valid=True, accepted=True, leg="L", detected_at=None):
+    return GaitEvent(float(t), leg, "heel_strike", accepted, valid, "", dt,
+                     float(t if detected_at is None else detected_at), "test")
+
+
+def strikes_from_times(times, leg="L"):
+    """Events judged by a real validator (so missed strikes are flagged as the detectors do)."""
+    v = StrikeValidator()
+    out = []
+    for t in times:
+        acc, valid, dt, reason = v.check(t)
+        out.append(GaitEvent(float(t), leg, "heel_strike", acc, valid, reason, dt, float(t), "test"))
+    return out
+
+
+def test_phase_is_linear_between_strikes_with_slope_one_over_T():
+    est = PhaseEstimator("L")
+    for t in (0.0, 1.0, 2.0, 3.0):
+        est.on_event(strike(t, 1.0 if t else math.nan, valid=t > 0))
+    assert est.cycle_duration == pytest.approx(1.0)
+    for frac in (0.0, 0.25, 0.5, 0.9):
+        s = est.phase_at(3.0 + frac)
+        assert s.phase == pytest.approx(frac)
+        assert s.rate == pytest.approx(1.0) and s.nominal_rate == pytest.approx(1.0)
+        assert s.valid and s.calibrated and not s.saturated
+
+
+def test_phase_saturates_below_one_when_the_strike_is_late():
+    est = PhaseEstimator("R", max_phase=0.99)
+    est.on_event(strike(0.0, valid=False, leg="R"))
+    est.on_event(strike(1.0, 1.0, leg="R"))
+    s = est.phase_at(2.3)                     # 1.3 cycles without a strike
+    assert s.phase == pytest.approx(0.99) and s.saturated and s.rate == 0.0
+    assert s.nominal_rate == pytest.approx(1.0)
+    s = est.update(2.35, [strike(2.3, 1.3, leg="R", detected_at=2.35)])
+    # Re-anchored at the strike instant, not at the detection: already 0.05 / T into the cycle.
+    assert s.phase == pytest.approx(0.05 / est.cycle_duration)
+    assert not s.saturated
+
+
+def test_phase_monotonic_in_range_and_wraps_only_at_accepted_strikes():
+    rng = np.random.default_rng(7)
+    durations = 1.0 + rng.uniform(-0.06, 0.06, 30)
+    times = np.r_[0.0, np.cumsum(durations)]
+    times = np.delete(times, 12)                         # one strike missed
+    events = strikes_from_times(times)
+    bounce = GaitEvent(times[5] + 0.08, "L", "heel_strike", False, False, "double strike", 0.08,
+                       times[5] + 0.1, "test")              # rejected events must not re-anchor
+    events.append(bounce)
+    t = np.arange(0.0, times[-1] + 0.5, 0.002)
+    z, rate = phase_from_events(t, events, "L")
+    assert np.all((z >= 0.0) & (z < 1.0))
+    dz = np.diff(z)
+    wraps = np.flatnonzero(dz < 0)
+    assert len(wraps) == len(times) - 1                  # one wrap per accepted strike after the first
+    np.testing.assert_allclose(t[wraps + 1], times[1:], atol=0.002 + 1e-9)
+    assert np.all(dz[dz >= 0] <= 0.002 / 0.9 + 1e-12)    # never faster than the fastest plausible rate
+    assert np.all(rate >= 0.0)
+
+
+@pytest.mark.parametrize("params", [{"estimator": "median", "history": 3},
+                                    {"estimator": "ewma", "ewma_alpha": 0.5}])
+def test_missed_strike_does_not_change_the_cycle_estimate(params):
+    times = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 7.0]           # the strike at 5.0 was missed
+    est = PhaseEstimator("L", **params)
+    history = []
+    for e in strikes_from_times(times):
+        est.on_event(e)
+        history.append(est.cycle_duration)
+    assert history[5] == pytest.approx(1.0)              # the 2.0 s cycle was not used
+    assert history[6] == pytest.approx(1.0)
+
+
+def test_median_of_three_follows_a_cadence_step_in_two_cycles():
+    times = np.cumsum(np.r_[0.0, np.full(6, 1.0), np.full(4, 0.8)])
+    est = PhaseEstimator("L", estimator="median", history=3)
+    estimates = []
+    for i, e in enumerate(strikes_from_times(times)):
+        est.on_event(e)
+        estimates.append(est.cycle_duration)
+    # Hand computation: after 1 new cycle median(1, 1, .8) = 1.0; after 2, median(1, .8, .8) = .8
+    assert estimates[7] == pytest.approx(1.0)
+    assert estimates[8] == pytest.approx(0.8)
+    assert estimates[10] == pytest.approx(0.8)
+
+
+def test_ewma_follows_a_cadence_step_geometrically():
+    times = np.cumsum(np.r_[0.0, np.full(6, 1.0), np.full(5, 0.8)])
+    a = 0.5
+    est = PhaseEstimator("L", estimator="ewma", ewma_alpha=a)
+    for i, e in enumerate(strikes_from_times(times)):
+        est.on_event(e)
+        n_new = i - 6
+        if n_new >= 1:
+            assert est.cycle_duration == pytest.approx(0.8 + 0.2 * (1 - a) ** n_new)
+
+
+def test_before_first_strike_and_when_stale():
+    est = PhaseEstimator("L", initial_cycle_s=1.2, stale_after_s=3.0)
+    s = est.phase_at(0.5)
+    assert s.phase == 0.0 and s.rate == 0.0 and not s.valid and not s.calibrated
+    est.on_event(strike(1.0, valid=False))
+    s = est.phase_at(1.6)
+    assert s.valid and not s.calibrated and s.phase == pytest.approx(0.5)   # 0.6 s / 1.2 s
+    assert not est.phase_at(4.5).valid
+
+
+def test_events_of_the_other_leg_and_toe_offs_are_ignored():
+    est = PhaseEstimator("L")
+    est.on_event(strike(1.0, leg="R"))
+    est.on_event(GaitEvent(1.0, "L", "toe_off"))
+    assert est.anchor is None
+
+
+def test_time_going_backwards_is_an_error():
+    est = PhaseEstimator("L")
+    est.phase_at(2.0)
+    with pytest.raises(ValueError, match="backwards"):
+        est.phase_at(1.0)
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"estimator": "mean"}, "estimator"), ({"max_phase": 1.0}, "max_phase"),
+    ({"history": 0}, "history"), ({"ewma_alpha": 0.0}, "ewma_alpha"), ({"initial_cycle_s": 0.0}, "initial"),
+])
+def test_bad_parameters(params, message):
+    with pytest.raises(ValueError, match=message):
+        PhaseEstimator("L", **params)
+
+
+def test_tracker_end_to_end_from_force_samples():
+    fs = 250.0
+    hs = 0.5 + np.arange(8) * 1.1
+    t = np.arange(0.0, hs[-1] + 0.5, 1.0 / fs)
+    load = np.zeros_like(t)
+    for a in hs:
+        load[(t >= a) & (t < a + 0.65)] = 700.0
+    tracker = GaitPhaseTracker(LegEventTracker("R", ForceEventDetector("R", body_weight=700.0)),
+                               PhaseEstimator("R"))
+    states = [tracker.update(ti, heel=li)[0] for ti, li in zip(t, load)]
+    z = np.array([s.phase for s in states])
+    i = np.searchsorted(t, hs[-2] + 0.55)
+    assert states[i].cycle_duration == pytest.approx(1.1, abs=0.005)
+    assert z[i] == pytest.approx(0.5, abs=0.01)
+    with pytest.raises(ValueError, match="leg"):
+        GaitPhaseTracker(LegEventTracker("R", ForceEventDetector("R", body_weight=700.0)), PhaseEstimator("L"))
