@@ -35,6 +35,9 @@ setup(
         "recorder = hexo_motion.nodes.recorder_node:main",
         "bag_player = hexo_motion.nodes.player_node:main",
         "hexo-bag-bench = hexo_motion.bag.bench:main",
+        "hexo-bag = hexo_motion.offline.cli:bag_main",
+        "hexo-learn = hexo_motion.offline.cli:learn_main",
+        "hexo-eval = hexo_motion.offline.cli:eval_main",
         ],
     },
 )

@@ -21,7 +21,8 @@ def test_node_publishes_ground_truth_and_clock_and_stops_after_duration():
     rclpy.init()
     try:
         listener = rclpy.create_node("sim_listener")
-        gts, clocks = [], []
+        gts, clocks, events = [], [], []
+        listener.create_subscription(hexo_msgs.GaitEvent, "/hexo/sim/gait_events", events.append, 1000)
         listener.create_subscription(hexo_msgs.SimGroundTruth, "/hexo/sim/ground_truth", gts.append, 1000)
         listener.create_subscription(Clock, "/clock", clocks.append, 1000)
         sim = SimNode({"interface": "virtual", "channel": "sim-node-test", "real_time": False, "rate": 1.0,
@@ -48,6 +49,12 @@ def test_node_publishes_ground_truth_and_clock_and_stops_after_duration():
         assert last.subject == "train_2" and len(last.position) == 4 and 0.0 <= last.phase[0] < 1.0
         assert 80.0 < last.cadence < 140.0 and last.speed == pytest.approx(1.25)
         assert len(clocks) >= 0.8 * 120
+        truth_events = [e for e in sim.sim.events]
+        assert len(events) == len(truth_events) >= 2
+        for msg, (t, leg, kind) in zip(events, truth_events):
+            assert msg.leg == ("left", "right")[leg] and msg.source == "ground_truth"
+            assert msg.type == (msg.HEEL_STRIKE if kind == "heel_strike" else msg.TOE_OFF)
+            assert msg.event_time.sec + msg.event_time.nanosec * 1e-9 == pytest.approx(1000.0 + t, abs=1e-6)
         sim.close()
         sim.destroy_node()
         listener.destroy_node()

@@ -6,7 +6,8 @@ All behaviour is in SimCore (no ROS); this node only
 * runs SimCore in its own thread (a 1 kHz rclpy timer would jitter far more than the CAN
   schedule allows), paced to the wall clock (`real_time`, default true) or at `rate` x real
   time (`real_time:=false`, `rate:=0` = as fast as possible),
-* publishes the truth on `ground_truth_topic` (hexo_msgs/SimGroundTruth, `gt_rate_hz`) and, when
+* publishes the truth on `ground_truth_topic` (hexo_msgs/SimGroundTruth, `gt_rate_hz`), every
+  true heel strike / toe-off on `events_topic` (hexo_msgs/GaitEvent, source "ground_truth") and, when
   not real time (or `publish_clock:=true`), rosgraph_msgs/Clock on /clock so nodes with
   use_sim_time follow the simulation,
 * offers std_srvs/Trigger `~/operator_reset` (the ARM panel's operator procedure that leaves
@@ -86,7 +87,7 @@ class SimNode(Node):
             "mode": "zero_force", "real_time": True, "rate": 1.0, "noise_scale": 1.0,
             "duration": 0.0, "steps": 0, "gt_rate_hz": 500.0, "clock_rate_hz": 1000.0,
             "publish_clock": False, "subjects_file": "", "dbc_file": "", "mapping_file": "",
-            "ground_truth_topic": "/hexo/sim/ground_truth", "start_time": -1.0, "imu_location": "pelvis",
+            "ground_truth_topic": "/hexo/sim/ground_truth", "events_topic": "/hexo/sim/gait_events", "start_time": -1.0, "imu_location": "pelvis",
         }
         for name, default in p.items():
             self.declare_parameter(name, default)
@@ -113,6 +114,12 @@ class SimNode(Node):
         from hexo_msgs.msg import SimGroundTruth
         self._gt_cls = SimGroundTruth
         self.gt_pub = self.create_publisher(SimGroundTruth, g["ground_truth_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        from hexo_msgs.msg import GaitEvent
+        self._event_cls = GaitEvent
+        self.event_pub = self.create_publisher(GaitEvent, g["events_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._events_sent = 0
+        self._last_hs = [None, None]
+        self._hs_count = [0, 0]
         self.clock_pub = None
         if not g["real_time"] or g["publish_clock"]:
             from rosgraph_msgs.msg import Clock
@@ -144,8 +151,29 @@ class SimNode(Node):
             c = self._clock_cls()
             c.clock = _stamp(self.time_offset + sim.t)
             self.clock_pub.publish(c)
+        while self._events_sent < len(sim.events):
+            self.event_pub.publish(self._event_msg(*sim.events[self._events_sent]))
+            self._events_sent += 1
         if self._gt_every and sim.tick % self._gt_every == 0 and sim.truth is not None:
             self.gt_pub.publish(truth_to_msg(sim.truth, self._gt_cls(), self.time_offset))
+
+    def _event_msg(self, t: float, leg: int, kind: str):
+        """A true gait event as hexo_msgs/GaitEvent (source "ground_truth", always accepted)."""
+        e = self._event_cls()
+        e.header.stamp = _stamp(self.time_offset + self.sim.t)
+        e.leg = ("left", "right")[leg]
+        e.event_time = _stamp(self.time_offset + t)
+        e.accepted, e.reason, e.source = True, "", "ground_truth"
+        if kind == "heel_strike":
+            e.type = self._event_cls.HEEL_STRIKE
+            prev = self._last_hs[leg]
+            e.cycle_duration = 0.0 if prev is None else t - prev
+            self._last_hs[leg] = t
+            self._hs_count[leg] += 1
+            e.cycle_index = self._hs_count[leg]
+        else:
+            e.type = self._event_cls.TOE_OFF
+        return e
 
     def _run(self) -> None:
         g, sim = self.cfg, self.sim

@@ -218,10 +218,11 @@ TABLE_HEADER = ("| subject | leg | cycles | before DMP | before ProMP | after DM
                 "conv. DMP-PI2 | conv. ProMP-PIBB | update ms DMP/ProMP |")
 
 
-def table_row(label: str, leg: str, result_leg: dict) -> str:
+def table_row(label: str, leg: str, result_leg: dict, count: int | None = None) -> str:
+    """One markdown row; ``count`` replaces the number of cycles (e.g. walks of a LOSO unit)."""
     s = result_leg["summary"]
     p, d = s.get("promp", {}), s.get("dmp", {})
-    n = len(result_leg["cycles"])
+    n = len(result_leg["cycles"]) if count is None else count
     ms = lambda m: np.median([m[j]["update_time_ms"] for j in m]) if m else math.nan  # noqa: E731
     return (f"| {label} | {leg} | {n} | {_pair(d, 'before', '.3f')} | {_pair(p, 'before', '.3f')} | "
             f"{_pair(d, 'after', '.3f')} | {_pair(p, 'after', '.3f')} | {_pair(d, 'convergence_cycle', '')} | "

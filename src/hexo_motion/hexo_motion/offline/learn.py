@@ -92,8 +92,12 @@ class LearnReport:
 
 def bag_demos(path, joint_names=JOINT_NAMES, config: AdapterConfig | None = None) -> BagDemos:
     """Read and segment one bag into (E, J) demonstrations (raises on unreadable bags)."""
+    return demos_from_walk(read_walk(path, joint_names), joint_names, config)
+
+
+def demos_from_walk(walk, joint_names=JOINT_NAMES, config: AdapterConfig | None = None) -> BagDemos:
+    """The demonstrations of an already read BagWalk (see bag_demos)."""
     config = config or AdapterConfig()
-    walk = read_walk(path, joint_names)
     spans, source = detect_cycles(walk)
     cycles = leg_cycles(walk, spans, config)
     legs = sorted({leg_of(j) for j in joint_names}, key=LEGS.index)

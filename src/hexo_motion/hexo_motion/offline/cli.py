@@ -1,0 +1,198 @@
+"""Command-line front ends: ``hexo-bag import``, ``hexo-learn``, ``hexo-eval`` (and ``hexo-eval loso``).
+
+Every command exits 0 on success and 2 with a one-line ``error: ...`` on stderr for bad input
+(missing/corrupt/truncated bag, unknown data format, bad model file), so scripts can rely on it.
+Progress goes to stderr, results to stdout (``--json`` for machine-readable output).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+
+from .importer import DEFAULT_CACHE
+
+EXIT_INPUT_ERROR = 2
+
+
+def _errors():
+    from ..bag.reader import BagReadError
+    from ..core.promp_io import ModelFileError
+    from .importer import GaitImportError
+    from .segmentation import WalkReadError
+
+    return (BagReadError, ModelFileError, GaitImportError, WalkReadError, FileNotFoundError,
+            FileExistsError, ValueError)
+
+
+def _run(fn, args) -> int:
+    try:
+        return fn(args)
+    except _errors() as exc:
+        sys.stderr.write(f"\nerror: {exc}\n")
+        return EXIT_INPUT_ERROR
+    except KeyboardInterrupt:
+        sys.stderr.write("\ninterrupted\n")
+        return 130
+
+
+# ----------------------------------------------------------------------------- hexo-bag
+def bag_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="hexo-bag", description="Subject-walk bags.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("import", help="convert real gait recordings (CSV) into rosbag2 MCAP bags",
+                       description="Convert NONAN / gait_signatures / fda / ipol files into one bag per walk "
+                                   "(see hexo_motion.offline.importer for every modelling decision).")
+    p.add_argument("paths", nargs="+", help="gait data files (any of the supported formats)")
+    p.add_argument("--out", default=os.environ.get("HEXO_BAG_CACHE", DEFAULT_CACHE),
+                   help=f"folder for the bags (default $HEXO_BAG_CACHE or {DEFAULT_CACHE}, git-ignored)")
+    p.add_argument("--subject", action="append", help="only this subject (repeatable)")
+    p.add_argument("--cache", action="store_true", help="reuse bags already imported with the same source "
+                   "and parameters (regenerate stale ones)")
+    p.add_argument("--cycles", type=int, default=21, help="strides of a phase-averaged walk (default 21, "
+                   "i.e. 20 complete cycles per leg)")
+    p.add_argument("--start-time", type=float, default=0.0, help="s added to every source time stamp")
+    args = parser.parse_args(argv)
+
+    def run(a):
+        from .importer import import_files
+        from .learn import stderr_progress
+
+        bags = import_files(a.paths, a.out, a.subject, a.cache, a.cycles, a.start_time, stderr_progress("import"))
+        for b in bags:
+            print(b)
+        return 0
+    return _run(run, args)
+
+
+# ----------------------------------------------------------------------------- hexo-learn
+def learn_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="hexo-learn", description="Learn a ProMP from subject-walk bags "
+                                     "(segmented with the gait-phase core, both legs paired, all joints jointly).")
+    parser.add_argument("bags", nargs="+", help="bag folders (or .mcap files)")
+    parser.add_argument("-o", "--output", required=True, help="model file to write (JSON, promp_io format)")
+    parser.add_argument("--plot", help="PNG of the learnt mean +- 2 sigma over the demonstrations (paper Fig. 7)")
+    parser.add_argument("--joints", default=None, help="comma-separated joint names (default all 4)")
+    parser.add_argument("--num-basis", type=int, default=10)
+    parser.add_argument("--width", type=float, default=None, help="von Mises width h (default 25/N^2)")
+    parser.add_argument("--json", action="store_true", help="print the learning report as JSON")
+    args = parser.parse_args(argv)
+
+    def run(a):
+        from ..core import promp_io
+        from .learn import learn_from_bags, plot_model, stderr_progress
+
+        joints = tuple(a.joints.split(",")) if a.joints else None
+        model, report = learn_from_bags(a.bags, joints, a.num_basis, a.width, stderr_progress("learn"))
+        promp_io.save(model, a.output)
+        if a.plot:
+            plot_model(model, report.demos, a.plot)
+        if a.json:
+            print(json.dumps({"model": str(a.output), "plot": a.plot, "bags": report.bags,
+                              "joints": [j.__dict__ for j in report.joints],
+                              "duplicates_skipped": report.duplicates_skipped,
+                              "rejected": [r.__dict__ for r in report.rejected]}, indent=1))
+        else:
+            print(report.format())
+            print(f"model written to {a.output}" + (f", plot to {a.plot}" if a.plot else ""))
+        return 0
+    return _run(run, args)
+
+
+# ----------------------------------------------------------------------------- hexo-eval
+def _adapter_args(p):
+    p.add_argument("--iterations", type=int, default=None, help="PI^BB/PI^2 iterations per cycle "
+                   "(default: AdapterConfig's, as the node)")
+    p.add_argument("--exploration-scale", type=float, default=None, help="scale of the exploration covariance "
+                   "(default: AdapterConfig's)")
+    p.add_argument("--seed", type=int, default=0, help="RNG seed (the node's `seed` parameter)")
+
+
+def _config(a):
+    from dataclasses import replace
+
+    from ..core.online_adapter import AdapterConfig
+
+    cfg = AdapterConfig()
+    if a.iterations is not None:
+        cfg = replace(cfg, iterations_per_cycle=a.iterations)
+    if a.exploration_scale is not None:
+        cfg = replace(cfg, exploration_scale=a.exploration_scale)
+    return cfg
+
+
+def eval_main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "loso":
+        return loso_main(argv[1:])
+    parser = argparse.ArgumentParser(prog="hexo-eval", description="Replay held-out walks through the gait-phase "
+                                     "core and the PI^BB adapter (and the DMP-PI^2 baseline); Table-3 report. "
+                                     "`hexo-eval loso --out DIR` runs leave-one-subject-out on the real data.")
+    parser.add_argument("--model", required=True, help="ProMP model file from hexo-learn")
+    parser.add_argument("bags", nargs="+")
+    parser.add_argument("--json", action="store_true", help="machine-readable output (every cycle)")
+    parser.add_argument("--no-baseline", action="store_true", help="skip DMP-PI^2")
+    _adapter_args(parser)
+    args = parser.parse_args(argv)
+
+    def run(a):
+        from ..core import promp_io
+        from .evaluate import evaluate_bag, format_report, to_json
+        from .learn import stderr_progress
+
+        model = promp_io.load(a.model)
+        cfg = _config(a)
+        show = stderr_progress("eval")
+        results = []
+        for i, b in enumerate(a.bags):
+            results.append(evaluate_bag(model, b, cfg, a.seed, not a.no_baseline))
+            show(i + 1, len(a.bags), pathlib.Path(b).name)
+        print(to_json(results) if a.json else format_report(results))
+        return 0
+    return _run(run, args)
+
+
+def loso_main(argv=None) -> int:
+    from ..core.gait_data import NONAN_FILE  # noqa: F401  (fail early if the core is broken)
+
+    parser = argparse.ArgumentParser(prog="hexo-eval loso", description="Leave-one-subject-out on the real gait "
+                                     "data: learn from the others, adapt on the held-out subject, for every subject.")
+    parser.add_argument("--out", required=True, help="folder for loso.md and loso.json (and grid.md)")
+    parser.add_argument("--data", default=os.environ.get("HEXO_GAIT_DATA", "../shared/data/gait"),
+                        help="folder of the real gait CSV files (default $HEXO_GAIT_DATA or ../shared/data/gait)")
+    parser.add_argument("--bags", default=os.environ.get("HEXO_BAG_CACHE", DEFAULT_CACHE),
+                        help="bag cache folder (imported on demand)")
+    parser.add_argument("--grid", action="store_true", help="also measure a grid of iterations_per_cycle x "
+                        "exploration_scale (ProMP-PI^BB only) and write grid.md")
+    parser.add_argument("--grid-iterations", default="1,3,10", help="grid values of iterations_per_cycle")
+    parser.add_argument("--grid-scales", default="1,4", help="grid values of exploration_scale")
+    parser.add_argument("--json", action="store_true", help="print the JSON instead of the markdown")
+    _adapter_args(parser)
+    args = parser.parse_args(argv)
+
+    def run(a):
+        from . import loso
+        from .evaluate import to_json
+        from .learn import stderr_progress
+
+        out = pathlib.Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        walks = loso.load_walks(a.data, a.bags, stderr_progress("read"))
+        result = loso.run_loso(walks, _config(a), a.seed, True, stderr_progress("fold"))
+        text = loso.format_loso(result, "L") + "\n\n" + loso.format_loso(result, "R", details=False)
+        goal = {leg: loso.goal_summary(result, leg) for leg in ("L", "R")}
+        text += "\n\nGoal (converged by the 3rd cycle, after <= paper's worst 0.065/0.089): " + json.dumps(goal)
+        if a.grid:
+            rows = loso.run_grid(walks, [int(x) for x in a.grid_iterations.split(",")],
+                                 [float(x) for x in a.grid_scales.split(",")], a.seed, stderr_progress("grid"))
+            grid = loso.format_grid(rows)
+            (out / "grid.md").write_text(grid + "\n")
+            (out / "grid.json").write_text(to_json(rows) + "\n")
+            text += "\n\nGrid (ProMP-PI^BB, LOSO units):\n\n" + grid
+        (out / "loso.md").write_text(text + "\n")
+        (out / "loso.json").write_text(to_json(result) + "\n")
+        print(to_json(result) if a.json else text)
+        return 0
+    return _run(run, args)
