@@ -66,7 +66,11 @@ def make_messages(seed: int = 7, n: int = 40):
 
 def to_plain(value):
     """A comparable plain-Python view of an rclpy / rosbags / mcap_ros2 message (duck-typed)."""
-    if isinstance(value, (str, bytes, bool, int)):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (bytes, bytearray)):
+        return list(value) if len(value) != 1 else value[0]
+    if isinstance(value, (str, bool, int)):
         return value
     if isinstance(value, float):
         return value
@@ -76,12 +80,15 @@ def to_plain(value):
     if fields is not None:
         names = list(fields())
     elif hasattr(value, "__dataclass_fields__"):
-        names = [n for n in value.__dataclass_fields__ if not n.startswith("__")]
+        import dataclasses  # fields() leaves out ClassVar constants (rosbags puts them there)
+
+        names = [f.name for f in dataclasses.fields(value) if not f.name.startswith("__")]
     elif hasattr(value, "__slots__"):
         names = [n.lstrip("_") for n in value.__slots__]
     else:
         names = [n for n in vars(value) if not n.startswith("_")]
-    return {n: to_plain(getattr(value, n)) for n in names}
+    # ROS field names are lower case; upper-case names are constants some readers attach.
+    return {n: to_plain(getattr(value, n)) for n in names if not n.isupper()}
 
 
 def assert_same(a, b, path="msg"):
@@ -162,3 +169,61 @@ class Listener:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+_INT_RANGES = {"int8": (-128, 127), "uint8": (0, 255), "int16": (-2**15, 2**15 - 1),
+               "uint16": (0, 2**16 - 1), "int32": (-2**31, 2**31 - 1), "uint32": (0, 2**32 - 1),
+               "int64": (-2**63, 2**63 - 1), "uint64": (0, 2**64 - 1)}
+
+
+def _random_value(slot_type, rng, depth=0):
+    kind = type(slot_type).__name__
+    if kind == "BasicType":
+        name = slot_type.typename
+        if name == "boolean":
+            return bool(rng.integers(0, 2))
+        if name in ("float", "double"):
+            return float(np.float32(rng.normal())) if name == "float" else float(rng.normal())
+        if name == "octet":
+            return bytes([int(rng.integers(0, 256))])
+        if name == "char":
+            return str(chr(int(rng.integers(32, 127))))
+        lo, hi = _INT_RANGES[name]
+        return int(rng.integers(lo, hi, endpoint=True, dtype=np.int64 if lo < 0 else np.uint64))
+    if kind in ("UnboundedString", "BoundedString"):
+        n = int(rng.integers(0, 6))
+        if kind == "BoundedString":
+            n = min(n, slot_type.maximum_size)
+        return "".join(chr(int(c)) for c in rng.integers(97, 123, size=n))
+    if kind == "NamespacedType":
+        import importlib
+
+        module = importlib.import_module(".".join(slot_type.namespaces))
+        return random_message(getattr(module, slot_type.name), rng, depth + 1)
+    if kind in ("Array", "UnboundedSequence", "BoundedSequence"):
+        if kind == "Array":
+            n = slot_type.size
+        else:
+            n = int(rng.integers(0, 4))
+            if kind == "BoundedSequence":
+                n = min(n, slot_type.maximum_size)
+        return [_random_value(slot_type.value_type, rng, depth) for _ in range(n)]
+    raise TypeError(f"no random value for {kind}")
+
+
+def random_message(cls, rng, depth=0):
+    """An instance of any rosidl message class with every field set from ``rng``."""
+    msg = cls()
+    for name, slot_type in zip(cls.__slots__, cls.SLOT_TYPES):
+        if name == "_check_fields":
+            continue
+        setattr(msg, name.lstrip("_"), _random_value(slot_type, rng, depth))
+    return msg
+
+
+def hexo_message_types():
+    """Every message type hexo_msgs installs (the set grows as the project adds messages)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    share = pathlib.Path(get_package_share_directory("hexo_msgs")) / "msg"
+    return sorted(f"hexo_msgs/msg/{p.stem}" for p in share.glob("*.msg"))

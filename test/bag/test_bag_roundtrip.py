@@ -78,3 +78,43 @@ def test_our_reader_deserializes_to_equal_rclpy_messages(written):
     for topic, *_ in msgs:
         expected[topic] = expected.get(topic, 0) + 1
     assert counts == expected
+
+
+def test_every_hexo_msgs_type_round_trips_through_both_readers(tmp_path):
+    """Random content in every field of every installed hexo_msgs type, 3 messages each."""
+    import numpy as np
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from bagtest_util import hexo_message_types, random_message
+    from hexo_motion.bag import Rosbag2McapWriter
+    from hexo_motion.bag.reader import message_class
+
+    ros_or_skip()
+    rng = np.random.default_rng(11)
+    types = hexo_message_types()
+    assert "hexo_msgs/msg/ProMPWeights" in types
+    sent = []
+    bag = tmp_path / "hexo"
+    with Rosbag2McapWriter(bag, chunk_size=2048) as w:
+        t = 2_000_000_000
+        for type_name in types:
+            topic = "/t/" + type_name.rsplit("/", 1)[1]
+            w.add_topic(topic, type_name)
+            for _ in range(3):
+                m = random_message(message_class(type_name), rng)
+                t += 1_000_000
+                w.write_message(topic, m, t)
+                sent.append((topic, t, m))
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        got = [(c.topic, ts, reader.deserialize(raw, c.msgtype))
+               for c, ts, raw in reader.messages(connections=reader.connections)]
+    with open(bag / "hexo_0.mcap", "rb") as f:
+        got2 = [(c.topic, m.log_time, d) for _s, c, m, d in
+                make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    for other in (got, got2):
+        assert [(a, b) for a, b, _ in other] == [(a, b) for a, b, _ in sent]
+        for (_, _, m), (_, _, g) in zip(sent, other):
+            assert_same(to_plain(m), to_plain(g), type(m).__name__)
