@@ -88,8 +88,9 @@ class GaitClock:
     def __init__(self, profile: SubjectProfile, rng: np.random.Generator, t_start: float = 0.0):
         self.profile = profile
         self._rng = rng
-        # The subject is already walking at t_start: the first heel strikes lie before it.
-        t0 = t_start - nominal_stride_time(profile, profile.speed_at(t_start)) * 1.25
+        # The subject is already walking at t_start: the first heel strikes lie well before it,
+        # so every leg has a complete earlier stride (and toe-off) at any t >= t_start.
+        t0 = t_start - nominal_stride_time(profile, profile.speed_at(t_start)) * 3.0
         self._step_times: list[float] = [t0]
         self._step_irregular: list[bool] = [False]
         self._strides: tuple[list[Stride], list[Stride]] = ([], [])

@@ -229,8 +229,11 @@ class SimCore:
             if t >= ws.toe_off_time[leg]:
                 last_to[leg] = ws.toe_off_time[leg]
             else:
-                prev, _ = self.wearer.clock.stride_at(leg, ws.heel_strike_time[leg] - 1e-9)
-                last_to[leg] = prev.t_toe_off
+                try:
+                    prev, _ = self.wearer.clock.stride_at(leg, ws.heel_strike_time[leg] - 1e-9)
+                    last_to[leg] = prev.t_toe_off
+                except ValueError:  # no earlier stride generated (cannot happen for t >= 0)
+                    last_to[leg] = ws.heel_strike_time[leg]
         if t >= self._events_until:
             self.events.extend(self.wearer.clock.events_between(self._events_until, t + 1e-12))
             self._events_until = t + 1e-12
