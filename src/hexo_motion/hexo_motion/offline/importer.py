@@ -60,11 +60,12 @@ TOPIC_JOINTS = "/hexo/joint_states"
 TOPIC_SHOES = "/hexo/shoe_forces"
 TOPIC_EVENTS = "/hexo/gait_events"
 TOPIC_FOOT_IMU = {"L": "/hexo/foot_imu/left", "R": "/hexo/foot_imu/right"}
-IMPORTER_VERSION = "1"
+IMPORTER_VERSION = "2"
 DEFAULT_CACHE = ".cache/bags"
 
 GRAVITY = 9.81
 STANCE_FRACTION = 0.60          # of the stride, phase-averaged sources
+FIRST_CONTACT_LOAD = 0.01      # fraction of body weight on the first contact sample
 SHOE_RATE_HZ = 100.0            # shoe-force rate where the source has no own rate
 REFERENCE_SPEED = 1.3           # m/s   cadence model reference point: a typical adult walks
 REFERENCE_STRIDE = 1.08         # s     1.3 m/s at ~111 steps/min (stride 1.08 s)
@@ -107,7 +108,9 @@ def shoe_forces(t, stance: dict, body_weight_n: float, ramp_fraction: float = 0.
     centre of pressure rolls from heel to forefoot: heel part 1 - smoothstep((tau - 0.1) / 0.5)
     over the stance fraction tau (heel only in the first 10 %, forefoot only after 60 %). A
     stance that started before the recording is loaded from its first sample. The onset of load
-    is at the heel strike, so a threshold detector finds the strike within ~0.05 ramp lengths."""
+    is at the heel strike, so a threshold detector finds the strike within ~0.05 ramp lengths;
+    the first contact sample carries FIRST_CONTACT_LOAD (1 %) of the weight, so a foot's load is
+    > 0 exactly on its contact samples (the labels survive the conversion)."""
     t = np.asarray(t, dtype=float)
     w = {}
     heel_part = {}
@@ -129,7 +132,7 @@ def shoe_forces(t, stance: dict, body_weight_n: float, ramp_fraction: float = 0.
             if b <= a:
                 continue
             ts = t[a:b]
-            up = np.ones(ts.shape) if open_start else np.clip((ts - hs_eff) / r, 0.0, 1.0)
+            up = np.ones(ts.shape) if open_start else np.clip((ts - hs_eff) / r, FIRST_CONTACT_LOAD, 1.0)
             down = np.clip((to - ts) / r, 0.0, 1.0)
             wl[a:b] = np.maximum(wl[a:b], up * down)
             tau = (ts - hs_eff) / dur
