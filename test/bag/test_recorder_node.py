@@ -135,3 +135,35 @@ def test_recorder_rejects_an_existing_output_folder(tmp_path):
     proc = subprocess.run(node_cmd("recorder_node", "-o", str(tmp_path / "taken")),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0 and "already exists" in proc.stderr
+
+
+def test_play_then_record_preserves_every_message_byte_for_byte(tmp_path):
+    """bag_player -> DDS -> recorder: the re-recorded bag holds the same CDR payloads, in order."""
+    ros_or_skip()
+    from sensor_msgs.msg import JointState
+
+    from hexo_motion.bag import BagReader, Rosbag2McapWriter
+
+    source = tmp_path / "source"
+    with Rosbag2McapWriter(source) as w:
+        w.add_topic("/rt/js", "sensor_msgs/msg/JointState")
+        for i in range(100):
+            w.write_message("/rt/js", JointState(name=["left_knee"], position=[i * 0.1]), 10**9 + i * 10**7)
+    copy = tmp_path / "copy"
+    recorder = start(node_cmd("recorder_node", "-o", str(copy), "--topics", "/rt/js",
+                              "--polling-interval", "50"))
+    try:
+        player = subprocess.run(node_cmd("player_node", str(source), "--rate", "5", "--delay", "2.0"),
+                                capture_output=True, text=True, timeout=60)
+        assert player.returncode == 0, player.stderr
+        time.sleep(0.5)
+        recorder.send_signal(signal.SIGINT)
+        out, err = recorder.communicate(timeout=30)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    assert recorder.returncode == 0, err
+    original = [m.data for m in BagReader(source).messages()]
+    recorded = list(BagReader(copy).messages())
+    assert [m.data for m in recorded] == original
+    assert [m.log_time for m in recorded] == sorted(m.log_time for m in recorded)
