@@ -89,9 +89,14 @@ class SimNode(Node):
             "publish_clock": False, "subjects_file": "", "dbc_file": "", "mapping_file": "",
             "ground_truth_topic": "/hexo/sim/ground_truth", "events_topic": "/hexo/sim/gait_events", "start_time": -1.0, "imu_location": "pelvis",
         }
+        from rcl_interfaces.msg import ParameterDescriptor
         for name, default in p.items():
-            self.declare_parameter(name, default)
+            # dynamic typing: `-p rate:=2` (an int) must not be refused for a float parameter
+            self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=isinstance(default, float)))
         g = {name: self.get_parameter(name).value for name in p}
+        for name, default in p.items():
+            if isinstance(default, float):
+                g[name] = float(g[name])
         self.cfg = g
         from hexo_can_bridge.protocol import Protocol
         import can
