@@ -24,7 +24,7 @@ from hexo_msgs.msg import GaitPhase, ShoeForces
 from ..core.gait_events import (HEEL_STRIKE, ForceEventDetector, GyroEventDetector, LegEventTracker,
                                 StrikeValidator)
 from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator
-from .ros_util import diagnostic, now_sec, spin_node, to_sec, to_stamp
+from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 CORE_LEG = {"left": "L", "right": "R"}
@@ -77,7 +77,7 @@ class GaitPhaseNode(Node):
         self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos_profile_sensor_data)
         self.pub_event = self.create_publisher(GaitEventMsg, par["events_topic"], RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(ShoeForces, par["shoe_topic"], self.on_shoes, qos_profile_sensor_data)
+        self.create_subscription(ShoeForces, par["shoe_topic"], self.on_shoes, sensor_qos())
         self.create_timer(self.stale_timeout / 2, self.on_watch)
         self.create_timer(1.0, self.on_diagnostics)
 

@@ -33,7 +33,7 @@ from ..core.online_adapter import (AdapterConfig, CycleRejected, LegAdapter, loa
 from ..core.pibb import PIBBConfig
 from ..core.torque_adapter import TorqueAdapterConfig, TorqueCostAdapter
 from .promp_generator_node import leg_of
-from .ros_util import LEGS, diagnostic, spin_node, to_sec
+from .ros_util import sensor_qos, LEGS, diagnostic, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
@@ -128,7 +128,7 @@ class PibbAdapterNode(Node):
         self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], RELIABLE)
         self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(JointState, par["joint_states_topic"], self.on_joints, qos_profile_sensor_data)
+        self.create_subscription(JointState, par["joint_states_topic"], self.on_joints, sensor_qos())
         self.create_subscription(GaitEvent, par["events_topic"], self.on_event, RELIABLE)
         self.create_timer(1.0, self.on_diagnostics)
         if self.resumed:

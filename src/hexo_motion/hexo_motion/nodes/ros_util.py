@@ -9,8 +9,17 @@ import rclpy
 import rclpy.executors
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 LEGS = ("left", "right")
+
+
+def sensor_qos(depth: int = 500) -> QoSProfile:
+    """Best effort like qos_profile_sensor_data (so it matches the bridge's sensor publishers),
+    but with a deep queue: a consumer that needs EVERY sample of a cycle (phase detection, the
+    adapter's cycle buffer) must not lose a burst while its callback is busy with an update."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
 
 
 def to_sec(stamp: Time) -> float:

@@ -1,0 +1,1 @@
+"""Thin rclpy shells around hexo_motion.core (one file per node)."""
