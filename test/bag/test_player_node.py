@@ -74,12 +74,25 @@ def test_plays_everything_in_order_with_timing_scaled_by_rate_and_clock(bag):
     spans = {}
     for rate in ("1", "10"):
         listener = _listen()
+        offered = []
+
+        def watch():
+            offered.extend(listener.node.get_publishers_info_by_topic("/play/status"))
+
         try:
-            proc = _play(path, "--rate", rate)
+            proc = subprocess.Popen(node_cmd("player_node", str(path), "--delay", "1.5", "--rate", rate),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            listener.wait_for(lambda: len(listener.of("/play/js")) > 0, timeout=20)
+            watch()
+            _out, err = proc.communicate(timeout=60)
             listener.wait_for(lambda: len(listener.of("/play/js")) >= N_JS, timeout=5)
         finally:
+            if proc.poll() is None:
+                proc.kill()
             listener.close()
-        assert proc.returncode == 0, proc.stderr
+        # The recorded offer (transient_local) is what the player offers again.
+        assert [p.qos_profile.durability.name for p in offered] == ["TRANSIENT_LOCAL"]
+        assert proc.returncode == 0, err
         js = listener.of("/play/js")
         assert [m.position[0] for _, m in js] == [e[2].position[0] for e in events if e[1] == "/play/js"]
         assert [m.data for _, m in listener.of("/play/status")] == [f"s{i}" for i in range(N_ST)]
@@ -88,7 +101,7 @@ def test_plays_everything_in_order_with_timing_scaled_by_rate_and_clock(bag):
         assert len(clock) >= 5
         assert clock == sorted(clock)
         assert T0 <= clock[0] and clock[-1] <= T0 + (N_JS - 1) * JS_STEP + 10**9
-        assert "skipping /play/ghost" in proc.stderr and "ghost_msgs/msg/Ghost" in proc.stderr
+        assert "skipping /play/ghost" in err and "ghost_msgs/msg/Ghost" in err
     print(f"played 1.0 s of bag: wall span {spans['1']:.3f} s at rate 1, {spans['10']:.3f} s at rate 10")
     # Bag span 1.0 s: rate 1 must take most of a second and rate 10 a fraction of it (loose).
     assert 0.5 < spans["1"] / 1.0 < 2.0
@@ -142,3 +155,25 @@ def test_corrupt_file_is_a_clear_error_with_exit_1(tmp_path):
     missing = subprocess.run(node_cmd("player_node", str(tmp_path / "none")), capture_output=True,
                              text=True, timeout=60)
     assert missing.returncode == 1 and "not_found" in missing.stderr
+
+
+def test_loop_repeats_the_bag_until_interrupted(bag):
+    import signal
+
+    path, events = bag
+    listener = _listen()
+    try:
+        proc = subprocess.Popen(node_cmd("player_node", str(path), "--rate", "10", "--loop",
+                                         "--delay", "1.5", "--topics", "/play/js"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        listener.wait_for(lambda: len(listener.of("/play/js")) >= 2 * N_JS + 5, timeout=30)
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        listener.close()
+    assert proc.returncode == 0, err
+    positions = [m.position[0] for _, m in listener.of("/play/js")]
+    one_pass = [e[2].position[0] for e in events if e[1] == "/play/js"]
+    assert positions[:2 * N_JS] == one_pass + one_pass
