@@ -47,35 +47,89 @@ def _open_text(path: pathlib.Path):
     return open(path, encoding="utf-8", newline="")
 
 
+class _Table:
+    """Columns of one CSV file, parsed on demand with numpy's C parser and kept.
+
+    String columns come from ``np.loadtxt(dtype=str)``; numeric columns from the float parser,
+    falling back to a cell-by-cell conversion (blank -> NaN, bad cell -> an error naming it)."""
+
+    def __init__(self, path: pathlib.Path, header: list[str], body: list[str]):
+        self.path, self.header, self._body = path, header, body
+        self._index = {name: i for i, name in enumerate(header)}
+        self._str: dict[str, np.ndarray] = {}
+        self._float: dict[str, np.ndarray | None] = {}
+
+    def __contains__(self, name) -> bool:
+        return name in self._index
+
+    def __iter__(self):
+        return iter(self.header)
+
+    def __len__(self) -> int:
+        return len(self.header)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._str:
+            if not self._body:
+                arr = np.array([], dtype=str)
+            else:
+                arr = np.loadtxt(self._body, delimiter=",", usecols=[self._index[name]], dtype=str,
+                                 ndmin=1, comments=None, quotechar='"')
+            arr.setflags(write=False)
+            self._str[name] = arr
+        return self._str[name]
+
+    def prefetch_floats(self, names) -> None:
+        """Parse several numeric columns in one pass (falls back per column on a bad cell)."""
+        todo = [n for n in names if n in self._index and n not in self._float]
+        if not todo or not self._body:
+            return
+        try:
+            block = np.loadtxt(self._body, delimiter=",", usecols=[self._index[n] for n in todo],
+                               ndmin=2, comments=None)
+        except ValueError:
+            return
+        for j, n in enumerate(todo):
+            col = np.ascontiguousarray(block[:, j])
+            col.setflags(write=False)
+            self._float[n] = col
+
+    def floats(self, name: str):
+        """The column as float64 when every cell parses, else None."""
+        if name not in self._float:
+            try:
+                arr = (np.loadtxt(self._body, delimiter=",", usecols=[self._index[name]], ndmin=1,
+                                  comments=None) if self._body else np.array([], dtype=float))
+                arr.setflags(write=False)
+            except ValueError:
+                arr = None
+            self._float[name] = arr
+        return self._float[name]
+
+
 @functools.lru_cache(maxsize=16)
-def _read_table_cached(path_str: str, mtime_ns: int) -> tuple[tuple[str, ...], np.ndarray]:
+def _read_table_cached(path_str: str, mtime_ns: int) -> _Table:
     path = pathlib.Path(path_str)
     with _open_text(path) as fh:
-        reader = csv.reader(fh)
-        try:
-            header = tuple(h.strip() for h in next(reader))
-        except StopIteration:
-            raise ValueError(f"{path}: empty file (no header row)") from None
-        rows = []
-        for lineno, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                raise ValueError(f"{path}:{lineno}: expected {len(header)} columns "
-                                 f"({','.join(header)}), got {len(row)}")
-            rows.append(row)
-    table = np.array(rows, dtype=str).reshape(len(rows), len(header))
-    table.setflags(write=False)
-    return header, table
+        lines = fh.read().splitlines()
+    if not lines:
+        raise ValueError(f"{path}: empty file (no header row)")
+    header = [h.strip() for h in next(csv.reader([lines[0]]))]
+    body = [ln for ln in lines[1:] if ln.strip()]
+    commas = len(header) - 1
+    bad = next((i for i, ln in enumerate(body) if ln.count(",") != commas), None)
+    if bad is not None and '"' not in body[bad]:
+        raise ValueError(f"{path}: data row {bad + 1}: expected {len(header)} columns "
+                         f"({','.join(header)}), got {body[bad].count(',') + 1}")
+    return _Table(path, header, body)
 
 
-def read_table(path) -> dict[str, np.ndarray]:
-    """All columns of a CSV (optionally .gz) file as string arrays, keyed by header name."""
+def read_table(path) -> _Table:
+    """The columns of a CSV (optionally .gz) file: ``table[name]`` is a string array."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"gait data file not found: {path}")
-    header, table = _read_table_cached(str(path.resolve()), os.stat(path).st_mtime_ns)
-    return {name: table[:, i] for i, name in enumerate(header)}
+    return _read_table_cached(str(path.resolve()), os.stat(path).st_mtime_ns)
 
 
 def _require(cols: dict, path, names) -> None:
@@ -84,7 +138,19 @@ def _require(cols: dict, path, names) -> None:
         raise ValueError(f"{path}: missing column(s) {missing}; found {sorted(cols)}")
 
 
-def _numeric(cols: dict, path, name: str, dtype=float) -> np.ndarray:
+def _numerics(cols, path, names) -> dict[str, np.ndarray]:
+    if isinstance(cols, _Table):
+        cols.prefetch_floats(names)
+    return {n: _numeric(cols, path, n) for n in names}
+
+
+def _numeric(cols, path, name: str, dtype=float) -> np.ndarray:
+    fast = cols.floats(name) if isinstance(cols, _Table) else None
+    if fast is not None:
+        if dtype is float:
+            return fast
+        if np.all(np.isfinite(fast)) and np.all(fast == np.round(fast)):
+            return fast.astype(dtype)
     raw = cols[name]
     blank = np.char.str_len(np.char.strip(raw)) == 0
     if dtype is float:
@@ -115,15 +181,23 @@ def _is_float(text: str) -> bool:
 
 def _groups(cols: dict, path, key_names: tuple[str, ...], sort_by: str | None):
     """Yield (key, row_indices) per distinct key, in order of first appearance, rows sorted."""
-    keys = np.stack([np.char.strip(cols[k]) for k in key_names], axis=1)
-    flat = np.array(["\x1f".join(r) for r in keys]) if len(keys) else np.array([], dtype=str)
-    uniq, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
+    codes = np.zeros(len(cols[key_names[0]]), dtype=np.int64)
+    levels = []
+    for k in key_names:
+        uniq, inv = np.unique(np.char.strip(cols[k]), return_inverse=True)
+        codes = codes * len(uniq) + inv
+        levels.append(uniq)
+    order = np.argsort(codes, kind="stable")
+    sorted_codes = codes[order]
+    bounds = np.flatnonzero(np.diff(sorted_codes)) + 1
+    blocks = np.split(order, bounds) if order.size else []
+    blocks.sort(key=lambda rows: rows[0])               # order of first appearance
     order_sort = _numeric(cols, path, sort_by) if sort_by else None
-    for u in np.argsort(first):
-        rows = np.flatnonzero(inverse == u)
+    for rows in blocks:
         if order_sort is not None:
             rows = rows[np.argsort(order_sort[rows], kind="stable")]
-        yield tuple(str(k) for k in keys[first[u]]), rows
+        key = tuple(str(np.char.strip(cols[k][rows[0]])) for k in key_names)
+        yield key, rows
 
 
 def _trial_number(text: str, path) -> int:
@@ -197,7 +271,7 @@ def load_ipol_raw(path, subjects=None) -> dict[Key, ImuTrial]:
     names = ("subject", "trial", "side", "sample", "time_s",
              "acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z")
     _require(cols, path, names)
-    num = {n: _numeric(cols, path, n) for n in names[3:]}
+    num = _numerics(cols, path, names[3:])
     out = {}
     for (subj, trial, side), rows in _groups(cols, path, ("subject", "trial", "side"), "sample"):
         key = (subj, _trial_number(trial, path), _side(side, path))
@@ -280,7 +354,7 @@ def load_nonan(path, subjects=None) -> dict[Key, LegRecording]:
                "foot_pitch_rad")
     names = ("subject", "trial", "side", "speed_m_s", "time_s", "contact", "heel_strike") + signals
     _require(cols, path, names)
-    num = {n: _numeric(cols, path, n) for n in names[3:]}
+    num = _numerics(cols, path, names[3:])
     out = {}
     for (subj, trial, side), rows in _groups(cols, path, ("subject", "trial", "side"), "time_s"):
         key = (subj, _trial_number(trial, path), _side(side, path))
@@ -319,7 +393,7 @@ def load_gait_signatures(path, subjects=None) -> dict[Key, PhaseAveragedCycle]:
     names = ("subject", "group", "trial", "side", "speed_m_s", "phase", "hip_flexion_rad",
              "knee_flexion_rad")
     _require(cols, path, names)
-    num = {n: _numeric(cols, path, n) for n in names[4:]}
+    num = _numerics(cols, path, names[4:])
     out = {}
     for (subj, trial, side), rows in _groups(cols, path, ("subject", "trial", "side"), "phase"):
         key = (subj, _trial_number(trial, path), _side(side, path))
@@ -336,7 +410,7 @@ def load_fda_boys(path, subjects=None, side: str = "R") -> dict[Key, PhaseAverag
     cols = read_table(path)
     names = ("subject", "trial", "speed_m_s", "phase", "hip_flexion_rad", "knee_flexion_rad")
     _require(cols, path, names)
-    num = {n: _numeric(cols, path, n) for n in names[2:]}
+    num = _numerics(cols, path, names[2:])
     out = {}
     for (subj, trial), rows in _groups(cols, path, ("subject", "trial"), "phase"):
         key = (subj, _trial_number(trial, path), _side(side, path))
