@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from hexo_motion.core.gait_events import (ForceEventDetector, GaitEvent, GyroEventDetector,
-                                          LegEventTracker, StrikeValidator, detect_force_events,
-                                          detect_gyro_events, heel_strikes, match_events, toe_offs)
+                                          LegEventTracker, StrikeValidator, cycles_from_events,
+                                          detect_force_events, detect_gyro_events, heel_strikes,
+                                          match_events, toe_offs)
 
 FS = 500.0
 BW = 750.0
@@ -311,3 +312,16 @@ def test_event_is_a_value_object():
     assert e.is_heel_strike and e.accepted and math.isnan(e.cycle_duration)
     with pytest.raises(Exception):
         e.time = 2.0
+
+
+def test_cycles_from_events_keep_the_validator_verdicts():
+    hs, to = contact_times(n_cycles=10, jitter=0.0)
+    t = np.arange(0.0, hs[-1] - 0.05, 1.0 / FS)
+    keep = np.ones(len(to), dtype=bool)
+    keep[4] = False                                      # missed stance -> one 2 s cycle
+    events = detect_force_events(t, trapezoid_load(t, hs[:-1][keep], to[keep]), leg="R", body_weight=BW)
+    cycles = cycles_from_events(events)
+    assert len(cycles) == keep.sum() - 1                 # between consecutive accepted strikes
+    assert [c.valid for c in cycles] == [True] * 3 + [False] + [True] * (len(cycles) - 4)
+    assert cycles[3].duration == pytest.approx(2.0, abs=0.01) and "missed" in cycles[3].reason
+    assert all(c.leg == "R" for c in cycles) and cycles_from_events(events, leg="L") == []

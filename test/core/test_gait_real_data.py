@@ -165,6 +165,9 @@ def test_phase_tracking_numbers(gait_data_dir):
     res = bench.evaluate_phase(gait_data_dir)
     assert res["speed_step_1.0s_to_0.8s"]["median3"] == 2
     assert res["speed_step_0.8s_to_1.2s"]["median3"] == 2
+    # Real strides of two subjects back to back (1.13 s -> 0.89 s): followed in 2 cycles too.
+    assert res["nonan_real_cadence_step"]["median3"] == 2
+    assert res["nonan_real_cadence_step"]["ewma0.5"] in (2, 3)
     pred = res["nonan_prediction"]["median3"]
     # Real strides vary by a few %: the predicted cycle is within 5 % (p95) of the actual one.
     assert pred["duration_error_p95_pct"] <= 5.0

@@ -273,7 +273,35 @@ def evaluate_phase(data_dir=None) -> dict:
                          "phase_at_strike_mean": float(z_end.mean()),
                          "phase_at_strike_min": float(z_end.min()), "phase_at_strike_max": float(z_end.max())}
         out["nonan_prediction"] = res
+        out["nonan_real_cadence_step"] = real_cadence_step(recs)
     return out
+
+
+def real_cadence_step(recs: dict, tolerance: float = 0.05) -> dict:
+    """Real strides with a real cadence change: the young subject's left-leg strikes followed by the
+    middle-aged subject's (about 1.13 s -> 0.89 s strides), as one walk. Cycles at the new cadence
+    until the estimate is within ``tolerance`` of that subject's median stride."""
+    young = [r for k, r in recs.items() if "young" in k[0] and k[2] == "L"]
+    middle = [r for k, r in recs.items() if "middle" in k[0] and k[2] == "L"]
+    if not young or not middle:
+        return {}
+    a, b = young[0].heel_strike_s, middle[0].heel_strike_s
+    gap = float(np.median(np.diff(b)))
+    times = np.r_[a, a[-1] + gap + (b - b[0])]
+    target = float(np.median(np.diff(b)))
+    res = {"from_s": float(np.median(np.diff(a))), "to_s": target}
+    for name, params in (("median3", {"estimator": "median", "history": 3}),
+                         ("ewma0.5", {"estimator": "ewma", "ewma_alpha": 0.5})):
+        est = PhaseEstimator("L", **params)
+        follow = -1
+        for i, e in enumerate(_strike_events(times)):
+            est.on_event(e)
+            n_new = i - (len(a) - 1)
+            if n_new >= 1 and abs(est.cycle_duration - target) <= tolerance * target:
+                follow = n_new
+                break
+        res[name] = follow
+    return res
 
 
 # ----------------------------------------------------------------------------- report
@@ -335,6 +363,10 @@ def format_text(res: dict) -> str:
     for label in ("speed_step_1.0s_to_0.8s", "speed_step_0.8s_to_1.2s"):
         lines.append(f"phase rate after a {label.replace('_', ' ')}: within 5 % after "
                      + ", ".join(f"{k} {v} cycles" for k, v in ph[label].items()))
+    st = ph.get("nonan_real_cadence_step")
+    if st:
+        lines.append(f"real cadence step (NONAN young -> middle, {st['from_s']:.3f} s -> {st['to_s']:.3f} s "
+                     f"strides): within 5 % after median3 {st['median3']} cycles, ewma0.5 {st['ewma0.5']} cycles")
     for name, r in ph.get("nonan_prediction", {}).items():
         lines.append(f"NONAN cycle-duration prediction ({name}): {r['cycles']} cycles, mean error "
                      f"{r['duration_error_mean_pct']:.2f} %, p95 {r['duration_error_p95_pct']:.2f} %, "
