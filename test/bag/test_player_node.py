@@ -60,8 +60,11 @@ def _listen():
     ])
 
 
+WAIT = ("--delay", "0.3", "--wait-for-subscribers", "30")  # start once the listener matched
+
+
 def _play(path, *args, timeout=60):
-    return subprocess.run(node_cmd("player_node", str(path), "--delay", "1.5", *args),
+    return subprocess.run(node_cmd("player_node", str(path), *WAIT, *args),
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -80,7 +83,7 @@ def test_plays_everything_in_order_with_timing_scaled_by_rate_and_clock(bag):
             offered.extend(listener.node.get_publishers_info_by_topic("/play/status"))
 
         try:
-            proc = subprocess.Popen(node_cmd("player_node", str(path), "--delay", "1.5", "--rate", rate),
+            proc = subprocess.Popen(node_cmd("player_node", str(path), *WAIT, "--rate", rate),
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             listener.wait_for(lambda: len(listener.of("/play/js")) > 0, timeout=20)
             watch()
@@ -164,7 +167,7 @@ def test_loop_repeats_the_bag_until_interrupted(bag):
     listener = _listen()
     try:
         proc = subprocess.Popen(node_cmd("player_node", str(path), "--rate", "10", "--loop",
-                                         "--delay", "1.5", "--topics", "/play/js"),
+                                         *WAIT, "--topics", "/play/js"),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         listener.wait_for(lambda: len(listener.of("/play/js")) >= 2 * N_JS + 5, timeout=30)
         proc.send_signal(signal.SIGINT)

@@ -153,7 +153,8 @@ def test_play_then_record_preserves_every_message_byte_for_byte(tmp_path):
     recorder = start(node_cmd("recorder_node", "-o", str(copy), "--topics", "/rt/js",
                               "--polling-interval", "50"))
     try:
-        player = subprocess.run(node_cmd("player_node", str(source), "--rate", "5", "--delay", "2.0"),
+        player = subprocess.run(node_cmd("player_node", str(source), "--rate", "5", "--delay", "0.3",
+                                         "--wait-for-subscribers", "30"),
                                 capture_output=True, text=True, timeout=60)
         assert player.returncode == 0, player.stderr
         time.sleep(0.5)

@@ -169,7 +169,8 @@ def bench_player(out: pathlib.Path, seconds: float = 2.0, hz: float = 500.0) -> 
         spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: running[0], False)])
         spin.start()
         proc = subprocess.run([sys.executable, "-m", "hexo_motion.nodes.player_node", str(bag),
-                               "--rate", str(rate), "--delay", "1.5", "--clock-rate", "100"],
+                               "--rate", str(rate), "--delay", "0.3", "--wait-for-subscribers", "30",
+                               "--clock-rate", "100"],
                               capture_output=True, text=True)
         time.sleep(0.3)
         running[0] = False

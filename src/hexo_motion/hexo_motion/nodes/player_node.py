@@ -46,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="/clock publication rate in wall Hz (0 disables; default 100)")
     p.add_argument("--delay", type=float, default=0.0, metavar="SECONDS",
                    help="wait after creating publishers (lets subscribers match)")
+    p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
+                   help="before playing, wait up to this long until every played topic has a "
+                        "matched subscriber (then play anyway, with a warning)")
     p.add_argument("--qos-depth", type=int, default=10, help="minimum keep_last depth offered")
     p.add_argument("--node-name", default="hexo_bag_player")
     return p
@@ -88,6 +91,17 @@ class BagPlayer(Node):
             self._clock_msg = Clock()
             self.clock_pub = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """True once every played topic has a matched subscription (False at the timeout)."""
+        deadline = time.monotonic() + timeout
+        while not self.stop.is_set():
+            if all(p.get_subscription_count() > 0 for p in self.publishers_by_topic.values()):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+        return False
 
     def publish_clock(self, bag_time_ns: int):
         msg = self._clock_msg
@@ -163,6 +177,10 @@ def main(argv=None) -> int:
     try:
         if args.delay > 0:
             time.sleep(args.delay)
+        if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(args.wait_for_subscribers):
+            lonely = [t for t, p in player.publishers_by_topic.items() if p.get_subscription_count() == 0]
+            print(f"[bag_player] WARNING: no subscriber after {args.wait_for_subscribers:g} s on "
+                  f"{lonely}; playing anyway", file=sys.stderr, flush=True)
         print(f"[bag_player] playing {args.bag} at rate {args.rate}: "
               f"{', '.join(player.publishers_by_topic) or 'no playable topic'}", flush=True)
         while True:
