@@ -325,3 +325,25 @@ def test_cycles_from_events_keep_the_validator_verdicts():
     assert [c.valid for c in cycles] == [True] * 3 + [False] + [True] * (len(cycles) - 4)
     assert cycles[3].duration == pytest.approx(2.0, abs=0.01) and "missed" in cycles[3].reason
     assert all(c.leg == "R" for c in cycles) and cycles_from_events(events, leg="L") == []
+
+
+def test_tracker_switches_to_gyro_when_the_shoe_reads_a_stuck_zero():
+    periods = np.full(14, 1.0)
+    t, rate, feats = synthetic_walk(periods, np.full(14, 5.0))
+    strikes = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])
+    load = trapezoid_load(t, strikes, strikes + 0.6)
+    load[t > 4.0] = 0.0                               # finite but dead from 4 s on
+    tracker = LegEventTracker("R", ForceEventDetector("R", body_weight=BW),
+                              GyroEventDetector("R", smoothing_s=0.0), force_silence_s=2.5)
+    events, sources = [], []
+    for ti, li, ri in zip(t, load, rate):
+        events += tracker.update(ti, heel=li, gyro_rate=ri)
+        sources.append(tracker.source)
+    got = np.array([e.time for e in events if e.is_heel_strike and e.accepted])
+    # Strikes at ~4.3 .. 6.3 s fall in the silence window: those cycles are missed (flagged), then
+    # the gyroscope takes over after 2 shadow strikes and 2.5 s without a force strike.
+    assert sources[0] == "force" and sources[-1] == "gyro"
+    later = strikes[strikes > 7.0]
+    np.testing.assert_allclose(got[got > 7.0], later, atol=0.01)
+    flagged = [e for e in events if e.is_heel_strike and e.accepted and not e.cycle_valid]
+    assert any("missed" in e.reason for e in flagged)

@@ -444,14 +444,18 @@ class GyroEventDetector:
 class LegEventTracker:
     """Force when present, gyroscope as the fallback, for one leg, with one shared validator.
 
-    Both detectors run on every sample they get (so the gyroscope's amplitude stays calibrated);
-    force events are used while a finite force sample arrived within ``force_timeout_s``,
-    otherwise gyroscope events. Sharing the validator means a strike seen by both sources around a
-    switch-over is rejected as a double strike instead of counted twice."""
+    Both detectors run on every sample they get (the gyroscope in shadow mode keeps its swing
+    amplitude current). Force events are used while the force is *alive*: a finite sample arrived
+    within ``force_timeout_s`` AND the shoe has not gone silent, i.e. it is not the case that the
+    shadow gyroscope saw ``silent_strikes`` strikes while the force produced none for
+    ``force_silence_s`` (a stuck or unplugged sensor reading a finite constant). Otherwise the
+    gyroscope's events are used; a force strike switches back as soon as the shoe works again.
+    Sharing the validator means a strike seen by both sources around a switch-over is rejected as
+    a double strike instead of counted twice. ``source`` tells which one is in charge."""
 
     def __init__(self, leg: str, force: Optional[ForceEventDetector] = None,
                  gyro: Optional[GyroEventDetector] = None, validator: Optional[StrikeValidator] = None,
-                 force_timeout_s: float = 0.1):
+                 force_timeout_s: float = 0.1, force_silence_s: float = 3.0, silent_strikes: int = 2):
         self.leg = _check_leg(leg)
         if force is None and gyro is None:
             raise ValueError("LegEventTracker needs a force detector, a gyro detector, or both")
@@ -463,10 +467,27 @@ class LegEventTracker:
                 det.validator = self.validator
         self.force, self.gyro = force, gyro
         self.force_timeout_s = _positive("force_timeout_s", force_timeout_s)
+        self.force_silence_s = _positive("force_silence_s", force_silence_s)
+        if int(silent_strikes) < 1:
+            raise ValueError(f"silent_strikes must be >= 1, got {silent_strikes!r}")
+        self.silent_strikes = int(silent_strikes)
         self._last_force_t = -math.inf
+        self._last_force_strike_t = -math.inf
+        self._shadow_strikes = 0
+        self._shadow = _NullValidator()
+        self._source = "none"
 
     def force_active(self, t: float) -> bool:
-        return self.force is not None and t - self._last_force_t <= self.force_timeout_s
+        if self.force is None or t - self._last_force_t > self.force_timeout_s:
+            return False
+        silent = (self.gyro is not None and self._shadow_strikes >= self.silent_strikes
+                  and t - self._last_force_strike_t > self.force_silence_s)
+        return not silent
+
+    @property
+    def source(self) -> str:
+        """'force' or 'gyro': who produced the events at the last update."""
+        return self._source
 
     def update(self, t: float, heel: Optional[float] = None, forefoot: Optional[float] = None,
                gyro_rate: Optional[float] = None) -> list[GaitEvent]:
@@ -475,14 +496,20 @@ class LegEventTracker:
             forefoot is None or math.isfinite(float(forefoot)))
         if self.force is not None and has_force:
             self._last_force_t = t
-            events += self.force.update(t, heel, forefoot)
+            force_events = self.force.update(t, heel, forefoot)
+            if any(e.is_heel_strike for e in force_events):
+                self._last_force_strike_t = t
+                self._shadow_strikes = 0
+            events += force_events   # a force strike while the gyro is in charge switches back
+        use_force = self.force_active(t)
+        self._source = "force" if use_force else ("gyro" if self.gyro is not None else "none")
         if self.gyro is not None and gyro_rate is not None:
-            if self.force_active(t):
+            if use_force:
                 # Keep the gyro's amplitude/state current without letting it judge strikes.
-                saved = self.gyro.validator
-                self.gyro.validator = _NullValidator()
-                self.gyro.update(t, gyro_rate)
+                saved, self.gyro.validator = self.gyro.validator, self._shadow
+                shadow = self.gyro.update(t, gyro_rate)
                 self.gyro.validator = saved
+                self._shadow_strikes += sum(1 for e in shadow if e.is_heel_strike)
             else:
                 events += self.gyro.update(t, gyro_rate)
         return events
