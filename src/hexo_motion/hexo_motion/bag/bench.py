@@ -1,7 +1,7 @@
 """`hexo-bag-bench`: recorder throughput with zero loss, and raw writer throughput (printed figures).
 
 1. Writer alone (no DDS): messages/s of ``Rosbag2McapWriter.write`` for a 4-joint JointState
-   with zstd, lz4 and no compression.
+   with zstd, lz4 and no compression; BagReader raw and typed (rclpy deserialize) messages/s.
 2. The demo's traffic through DDS into the ``recorder`` console script (a separate process, as
    deployed): 4-joint /joint_states 500 Hz, /hexo/gait_phase 2 x 500 Hz (left, right),
    /hexo/reference 500 Hz, /imu/left and /imu/right 200 Hz each -- 2400 msg/s -- for
@@ -17,7 +17,6 @@ can be judged. Nothing is asserted: this prints, tests assert correctness.
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import resource
 import signal
@@ -56,6 +55,14 @@ def bench_writer(n: int, out: pathlib.Path) -> None:
         size = sum(f.stat().st_size for f in path.glob("*.mcap"))
         print(f"writer {compression:>4}: {n / dt:10.0f} msg/s  ({n} x {len(data)} B CDR, "
               f"file {size / 1024:.0f} KiB)")
+    from .reader import BagReader
+
+    for typed in (False, True):
+        reader = BagReader(out / "writer_zstd")
+        t0 = time.perf_counter()
+        count = sum(1 for _ in (reader.typed_messages() if typed else reader.messages()))
+        dt = time.perf_counter() - t0
+        print(f"reader {'typed' if typed else 'raw'} (zstd): {count / dt:10.0f} msg/s")
 
 
 def _start_recorder(bag: pathlib.Path, topics: list[str]) -> subprocess.Popen:
