@@ -109,7 +109,6 @@ class SimCore:
         self.rx_counts: dict[str, int] = {"command": 0, "safe_stop": 0, "rejected": 0, "ignored": 0}
         self._fault_rotation = 0
         self._faults_reported: set = set()
-        self._last_fault_tx = -math.inf
         self._joint_index = {j.name: i for i, j in enumerate(self.protocol.mapping.joints)}
 
     # -------------------------------------------------------------------------------- set-up
