@@ -21,6 +21,18 @@ Data sets (``../shared/data/gait``, see its README; override with HEXO_GAIT_DATA
    rate is within 5 % of the new cadence, median vs EWMA; (b) on NONAN, the cycle-duration
    prediction error of the phase estimator and the phase reached at each true strike.
 
+Measured (this machine's copy of the data, defaults, 100 ms matching):
+
+* IPOL heel strike: MAE 14.3 ms over 1770 verifiable annotations of all 104 trial-sides (median
+  8.7 ms, bias -6 ms), 86 % detected; 13.0 ms / 91 % / 30 FP on the 40 trial-sides with an intact
+  time base. Per subject MAE 9.4 .. 20.4 ms. Toe-off MAE 11.3 ms. Misses are mostly U-turn and
+  first/last steps (small swing), and the broken time bases. Changing any one detector parameter
+  (``--sensitivity``) moves the MAE by < 1 ms (except no smoothing at all: 18.6 ms).
+* NONAN: force on the contact-derived load 1.4 ms (known or auto-calibrated weight), foot pitch
+  rate 3.7 ms, shank pitch rate 26 ms (late: the shank is a poorer strike sensor), 100 % detected.
+* Phase rate: a cadence step is followed within 2 cycles (median of 3), 3 cycles (EWMA 0.5),
+  also on real strides (1.13 s -> 0.89 s); stride prediction error 1.0 % mean, 2.6 % p95.
+
 ``run(out_dir=None) -> dict`` returns all numbers (and writes ``gait_detection.json`` into
 ``out_dir`` when given); ``main()`` prints the report.
 """
@@ -304,8 +316,23 @@ def real_cadence_step(recs: dict, tolerance: float = 0.05) -> dict:
     return res
 
 
+SENSITIVITY = ({"swing_fraction": 0.3}, {"swing_fraction": 0.55}, {"dip_fraction": 0.15},
+               {"dip_fraction": 0.35}, {"rise_fraction": 0.2}, {"smoothing_s": 0.0},
+               {"smoothing_s": 0.04})
+
+
+def evaluate_sensitivity(data_dir=None) -> list[dict]:
+    """IPOL heel-strike numbers with one detector parameter changed at a time: the result should
+    not hinge on the defaults (it would if they were tuned to this data set)."""
+    out = []
+    for params in SENSITIVITY:
+        r = evaluate_ipol(data_dir, **params)["heel_strike"]["all"]
+        out.append({"params": params, **r})
+    return out
+
+
 # ----------------------------------------------------------------------------- report
-def run(out_dir=None, data_dir=None) -> dict:
+def run(out_dir=None, data_dir=None, sensitivity: bool = False) -> dict:
     """All validation numbers as a dict; writes gait_detection.json into out_dir if given."""
     data_dir = pathlib.Path(data_dir or default_data_dir())
     t0 = time.perf_counter()
@@ -316,6 +343,8 @@ def run(out_dir=None, data_dir=None) -> dict:
         res["ipol"] = None
     res["nonan"] = evaluate_nonan(data_dir) if (data_dir / gd.NONAN_FILE).is_file() else None
     res["phase"] = evaluate_phase(data_dir)
+    if sensitivity and res["ipol"] is not None:
+        res["ipol_sensitivity"] = evaluate_sensitivity(data_dir)
     res["seconds"] = time.perf_counter() - t0
     if out_dir is not None:
         out = pathlib.Path(out_dir)
@@ -371,6 +400,8 @@ def format_text(res: dict) -> str:
         lines.append(f"NONAN cycle-duration prediction ({name}): {r['cycles']} cycles, mean error "
                      f"{r['duration_error_mean_pct']:.2f} %, p95 {r['duration_error_p95_pct']:.2f} %, "
                      f"phase reached at the true strike {r['phase_at_strike_min']:.3f}..{r['phase_at_strike_max']:.3f}")
+    for r in res.get("ipol_sensitivity", []):
+        lines.append(_line("IPOL all, " + ", ".join(f"{k}={v}" for k, v in r["params"].items()), r))
     lines.append(f"({res['seconds']:.1f} s)")
     return "\n".join(lines)
 
@@ -380,13 +411,15 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=None, help="gait data folder (default: ../shared/data/gait or HEXO_GAIT_DATA)")
     ap.add_argument("--out", default=None, help="write gait_detection.json into this folder")
     ap.add_argument("--json", action="store_true", help="print JSON instead of text")
+    ap.add_argument("--sensitivity", action="store_true",
+                    help="also rerun IPOL with each detector parameter changed (about 30 s more)")
     args = ap.parse_args(argv)
     data_dir = pathlib.Path(args.data) if args.data else default_data_dir()
     if not data_dir.is_dir():
         print(f"hexo-gait-validate: gait data folder not found: {data_dir} (use --data or HEXO_GAIT_DATA)",
               file=sys.stderr)
         return 2
-    res = run(args.out, data_dir)
+    res = run(args.out, data_dir, sensitivity=args.sensitivity)
     print(json.dumps(res, indent=2, default=float) if args.json else format_text(res))
     return 0
 

@@ -309,16 +309,26 @@ class GyroEventDetector:
     """Heel strike / toe-off of one leg from the foot (or shank) sagittal angular rate.
 
     Convention: the rate is positive for the forward swing rotation (``sign`` flips a sensor
-    mounted the other way). Per cycle the detector waits in stance for the swing lobe (smoothed
-    rate above ``swing_fraction`` x the median recent swing peak, and above ``min_swing_rate``),
-    takes the negative rate peak before it as toe-off, follows the lobe to its zero crossing, then
-    to the next negative peak (confirmed once the rate has risen ``rise_fraction`` x amplitude
-    above it, or ``strike_window_s`` after the crossing), and reports the heel strike at the
-    midpoint between the crossing and that peak.
+    mounted the other way). Per cycle:
 
-    The signal is smoothed with a causal moving average of ``smoothing_s``; its exact group delay
-    ((M - 1) / 2 samples) is subtracted from every reported time. ``min_stance_s`` after a strike
-    no swing may start (impact ringing after heel strike can exceed the swing threshold)."""
+    1. stance: wait for the swing lobe, i.e. the smoothed rate above ``swing_fraction`` x the
+       median of the last ``amplitude_history`` swing peaks (and above ``min_swing_rate``, which
+       alone applies before the first swing). Toe-off = midpoint between the lowest rate seen in
+       stance (push-off) and the rate's rise through zero after it.
+    2. swing: follow the lobe (its peak is the amplitude) down to its zero crossing.
+    3. descent: follow the rate to its negative landing peak. The peak counts once it is deeper
+       than ``dip_fraction`` x amplitude and the rate has risen ``rise_fraction`` x amplitude above
+       it (or ``strike_window_s`` after the crossing). A shallow dip followed by a rise back above
+       ``rise_fraction`` x amplitude is a hesitation in terminal swing (seen on real IMU data: the
+       foot hovers, then lands): back to 2, the landing comes with the next crossing.
+       Heel strike = midpoint between the zero crossing and the landing peak.
+
+    All thresholds are fractions of the wearer's own recent swing amplitude, so the same defaults
+    work for slow and fast walkers, foot and shank. The signal is smoothed with a causal moving
+    average of ``smoothing_s``; its exact group delay ((M - 1) / 2 samples) is subtracted from
+    every reported time. For ``min_stance_s`` after a strike no swing may start (impact ringing
+    after heel strike can exceed the swing threshold). A positive plateau longer than
+    ``max_swing_s`` is not a swing (e.g. turning on the spot) and is dropped."""
 
     def __init__(self, leg: str, sign: float = 1.0, swing_fraction: float = 0.4,
                  min_swing_rate: float = 1.0, smoothing_s: float = 0.02, min_stance_s: float = 0.2,
