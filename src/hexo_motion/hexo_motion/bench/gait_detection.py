@@ -81,7 +81,13 @@ def walking_bouts(reference_times, gap_ratio: float = BOUT_GAP_RATIO) -> list[tu
     return [(float(a), float(b)) for a, b, g in zip(r[:-1], r[1:], gaps) if g <= gap_ratio * med]
 
 
-def score(detected, reference, tolerance_s: float = DEFAULT_TOLERANCE_S, bouts=None) -> dict:
+def latencies(events) -> np.ndarray:
+    """detected_at - time of the accepted heel strikes (s): how late the node learns of a strike."""
+    return np.array([e.detected_at - e.time for e in events if e.is_heel_strike and e.accepted])
+
+
+def score(detected, reference, tolerance_s: float = DEFAULT_TOLERANCE_S, bouts=None,
+          latency_s=None) -> dict:
     """Match and count: matched, misses, false positives (inside ``bouts`` if given), errors."""
     d = np.asarray(detected, dtype=float)
     m = match_events(d, reference, tolerance_s)
@@ -94,7 +100,8 @@ def score(detected, reference, tolerance_s: float = DEFAULT_TOLERANCE_S, bouts=N
             inside |= (un >= a - tolerance_s) & (un <= b + tolerance_s)
         fp = int(inside.sum())
     return {"n_reference": int(np.size(reference)), "n_matched": int(m.errors_s.size),
-            "false_positives": fp, "errors_s": m.errors_s}
+            "false_positives": fp, "errors_s": m.errors_s,
+            "latency_s": np.zeros(0) if latency_s is None else np.asarray(latency_s, dtype=float)}
 
 
 def summarize(parts: list[dict]) -> dict:
@@ -111,6 +118,9 @@ def summarize(parts: list[dict]) -> dict:
                    p95_abs_ms=float(np.percentile(a, 95)), bias_ms=float(err.mean()))
     else:
         out.update(mae_ms=math.nan, median_abs_ms=math.nan, p95_abs_ms=math.nan, bias_ms=math.nan)
+    lat = np.concatenate([p.get("latency_s", np.zeros(0)) for p in parts]) * 1e3 if parts else np.zeros(0)
+    if lat.size:
+        out.update(latency_median_ms=float(np.median(lat)), latency_p95_ms=float(np.percentile(lat, 95)))
     return out
 
 
@@ -141,7 +151,7 @@ def evaluate_ipol(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, subje
                                     **detector_params)
         rejected += sum(1 for e in events if e.is_heel_strike and not e.accepted)
         bouts = walking_bouts(ref_hs)
-        s = score(heel_strikes(events), ref_hs, tolerance_s, bouts)
+        s = score(heel_strikes(events), ref_hs, tolerance_s, bouts, latencies(events))
         st = score(toe_offs(events), ref_to, tolerance_s, bouts)
         intact = gd.ipol_time_base_intact(raw, ann, key)
         tb = "intact_time_base" if intact else "broken_time_base"
@@ -220,7 +230,7 @@ def evaluate_nonan(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, seed
             p = parts.setdefault(name, {"hs": [], "to": [], "invalid": 0, "rejected": 0})
             # Reference strikes after the detector could have seen an unloaded foot (first contact
             # of a recording that starts loaded has no onset) are all scored.
-            p["hs"].append(score(heel_strikes(events), ref_hs, tolerance_s))
+            p["hs"].append(score(heel_strikes(events), ref_hs, tolerance_s, latency_s=latencies(events)))
             p["to"].append(score(toe_offs(events), ref_to, tolerance_s))
             p["rejected"] += sum(1 for e in events if e.is_heel_strike and not e.accepted)
             p["invalid"] += sum(1 for e in events if e.is_heel_strike and e.accepted and not e.cycle_valid)
@@ -355,13 +365,16 @@ def run(out_dir=None, data_dir=None, sensitivity: bool = False) -> dict:
 
 
 def _line(name: str, s: dict) -> str:
+    lat = (f"  latency {s['latency_median_ms']:4.0f}/{s['latency_p95_ms']:4.0f}"
+           if "latency_median_ms" in s else "")
     return (f"  {name:<34} n={s['n_reference']:5d}  detected {100 * s['detection_rate']:5.1f} %  "
             f"FP {s['false_positives']:4d}  MAE {s['mae_ms']:5.1f} ms  median {s['median_abs_ms']:5.1f}  "
-            f"p95 {s['p95_abs_ms']:6.1f}  bias {s['bias_ms']:+6.1f}")
+            f"p95 {s['p95_abs_ms']:6.1f}  bias {s['bias_ms']:+6.1f}{lat}")
 
 
 def format_text(res: dict) -> str:
-    lines = [f"gait event validation on real data ({res['data_dir']})"]
+    lines = [f"gait event validation on real data ({res['data_dir']}); times in ms; "
+             "latency = detection - event, median/p95"]
     ip = res.get("ipol")
     if ip:
         lines.append(f"IPOL foot IMU, gyro detector (match tolerance {ip['tolerance_ms']:.0f} ms, "
