@@ -60,16 +60,20 @@ def _smoothstep(z: float) -> tuple[float, float]:
     return z * z * (3.0 - 2.0 * z), 6.0 * z * (1.0 - z)
 
 
-_K = np.arange(1.0, max(NORMATIVE_HIP.order, NORMATIVE_KNEE.order, SIGNATURE_HARMONICS, PERTURB_HARMONICS) + 1.0)
-_W = TWO_PI * _K
+_N_HARM = max(NORMATIVE_HIP.order, NORMATIVE_KNEE.order, SIGNATURE_HARMONICS, PERTURB_HARMONICS)
+_W = [TWO_PI * k for k in range(1, _N_HARM + 1)]
+_HIP_A, _HIP_B = [float(x) for x in NORMATIVE_HIP.a], [float(x) for x in NORMATIVE_HIP.b]
+_KNEE_A, _KNEE_B = [float(x) for x in NORMATIVE_KNEE.a], [float(x) for x in NORMATIVE_KNEE.b]
 
 
-def _curve(curve, cos_k: np.ndarray, sin_k: np.ndarray) -> tuple[float, float]:
-    """(value, d/dw) of a FourierCurve from precomputed cos/sin of its harmonics."""
-    n = curve.order
-    c, s = cos_k[:n], sin_k[:n]
-    return (curve.a0 + float(c @ curve.a + s @ curve.b),
-            float(c @ (_W[:n] * curve.b) - s @ (_W[:n] * curve.a)))
+def _series(cos_k, sin_k, a, b) -> tuple[float, float]:
+    """(sum a_k cos + b_k sin, its d/dw) over len(a) harmonics (no constant term)."""
+    v = d = 0.0
+    for k in range(len(a)):
+        c, s, ak, bk = cos_k[k], sin_k[k], a[k], b[k]
+        v += ak * c + bk * s
+        d += _W[k] * (bk * c - ak * s)
+    return v, d
 
 
 @dataclass
@@ -103,6 +107,7 @@ class VirtualWearer:
         self._signature = (sig_sd * sig_rng.standard_normal(2 * SIGNATURE_HARMONICS),
                            sig_sd * sig_rng.standard_normal(2 * SIGNATURE_HARMONICS))
         self._param_cache: dict = {}
+        self._signature_lists = tuple([float(x) for x in sig] for sig in self._signature)
 
     # -- speed-dependent gains ----------------------------------------------------------------
     def _speed_gains(self, speed: float) -> tuple[float, float, float]:
@@ -122,45 +127,54 @@ class VirtualWearer:
         g_h, g_k, g_lr = self._speed_gains(s.speed)
         pert = s.perturbation
         h = PERTURB_HARMONICS
-        out = self._param_cache[key] = np.concatenate([
+        out = self._param_cache[key] = [float(x) for x in np.concatenate([
             [p.hip_gain * g_h * pert[0], p.knee_gain * g_k * pert[1], pert[2], pert[3], p.knee_loading_gain * g_lr],
-            pert[4:4 + 2 * h], pert[4 + 2 * h:4 + 4 * h]])
+            pert[4:4 + 2 * h], pert[4 + 2 * h:4 + 4 * h]])]
         return out
 
     def joint_angles(self, leg: int, t: float) -> tuple[float, float, float, float, Stride, float, float]:
-        """(hip, knee, hip rate, knee rate, stride, z, z rate) of one leg at time t."""
+        """(hip, knee, hip rate, knee rate, stride, z, z rate) of one leg at time t.
+
+        Plain-float arithmetic on purpose: the simulator calls this 1,000 times per simulated
+        second per leg, and for 3-7 harmonics numpy's per-call overhead costs more than the maths.
+        """
         p = self.profile
         stride, nxt = self.clock.stride_at(leg, t)
         zdot = 1.0 / stride.duration
         z = (t - stride.t_heel_strike) * zdot
         a, b = self._stride_params(stride), self._stride_params(nxt)
         bl, dbl = _smoothstep(z)
-        q = a + (b - a) * bl          # blended parameters
-        dq = (b - a) * dbl            # d q / dz
+        q = [x + (y - x) * bl for x, y in zip(a, b)]   # blended parameters
+        dq = [(y - x) * dbl for x, y in zip(a, b)]     # d q / dz
         w, dw = smooth_phase_warp(z, stride.stance_fraction)
-        h = PERTURB_HARMONICS
-        # One cos/sin evaluation of harmonics 1..K serves the normative curves (order K), the
-        # signature (first 4) and the per-stride perturbation (first 3).
-        arg = TWO_PI * w * _K
-        cos_k, sin_k = np.cos(arg), np.sin(arg)
-        hb = np.concatenate([cos_k[:h], sin_k[:h]])
-        dhb = np.concatenate([-sin_k[:h] * _W[:h], cos_k[:h] * _W[:h]])
-        ns = SIGNATURE_HARMONICS
-        sb = np.concatenate([cos_k[:ns], sin_k[:ns]])
-        dsb = np.concatenate([-sin_k[:ns] * _W[:ns], cos_k[:ns] * _W[:ns]])
-        sig_h, sig_k = self._signature
+        # cos/sin of harmonics 1..K from one complex exponential, shared by the normative
+        # curves (order K), the signature (first 4) and the per-stride perturbation (first 3).
+        e1 = complex(math.cos(TWO_PI * w), math.sin(TWO_PI * w))
+        e, cos_k, sin_k = e1, [], []
+        for _ in range(_N_HARM):
+            cos_k.append(e.real)
+            sin_k.append(e.imag)
+            e *= e1
+        h, ns = PERTURB_HARMONICS, SIGNATURE_HARMONICS
+        sig_h, sig_k = self._signature_lists
 
         # hip
-        n_h, dn_h = _curve(NORMATIVE_HIP, cos_k, sin_k)
-        dev_h = n_h - _HIP_MEAN + sig_h @ sb + q[5:5 + 2 * h] @ hb
-        ddev_h = (dn_h + sig_h @ dsb + q[5:5 + 2 * h] @ dhb) * dw + dq[5:5 + 2 * h] @ hb
+        n_h, dn_h = _series(cos_k, sin_k, _HIP_A, _HIP_B)
+        s_h, ds_h = _series(cos_k, sin_k, sig_h[:ns], sig_h[ns:])
+        p_h, dp_h = _series(cos_k, sin_k, q[5:5 + h], q[5 + h:5 + 2 * h])
+        pz_h, _ = _series(cos_k, sin_k, dq[5:5 + h], dq[5 + h:5 + 2 * h])
+        dev_h = n_h + NORMATIVE_HIP.a0 - _HIP_MEAN + s_h + p_h
+        ddev_h = (dn_h + ds_h + dp_h) * dw + pz_h
         hip = _HIP_MEAN + p.hip_offset_rad + q[2] + q[0] * dev_h
         dhip = dq[2] + dq[0] * dev_h + q[0] * ddev_h
 
         # knee
-        n_k, dn_k = _curve(NORMATIVE_KNEE, cos_k, sin_k)
-        dev_k = n_k - _KNEE_MIN + sig_k @ sb + q[5 + 2 * h:] @ hb
-        ddev_k = (dn_k + sig_k @ dsb + q[5 + 2 * h:] @ dhb) * dw + dq[5 + 2 * h:] @ hb
+        n_k, dn_k = _series(cos_k, sin_k, _KNEE_A, _KNEE_B)
+        s_k, ds_k = _series(cos_k, sin_k, sig_k[:ns], sig_k[ns:])
+        p_k, dp_k = _series(cos_k, sin_k, q[5 + 2 * h:5 + 3 * h], q[5 + 3 * h:5 + 4 * h])
+        pz_k, _ = _series(cos_k, sin_k, dq[5 + 2 * h:5 + 3 * h], dq[5 + 3 * h:5 + 4 * h])
+        dev_k = n_k + NORMATIVE_KNEE.a0 - _KNEE_MIN + s_k + p_k
+        ddev_k = (dn_k + ds_k + dp_k) * dw + pz_k
         bump, dbump = loading_bump(w)
         lr = (q[4] - 1.0) * KNEE_LOADING_AMPLITUDE
         knee = _KNEE_MIN + p.knee_offset_rad + q[3] + q[1] * dev_k + lr * bump
