@@ -205,8 +205,12 @@ class SimNode(Node):
             self.get_logger().error(f"simulation stopped: {exc!r}")
             self.error = exc
         finally:
-            self.get_logger().info(f"simulation ended at t={sim.t:.3f} s: {sum(sim.frame_counts.values())} frames sent, "
-                                   f"{sim.tx_errors} tx errors, rx {sim.rx_counts}")
+            text = (f"simulation ended at t={sim.t:.3f} s: {sum(sim.frame_counts.values())} frames sent, "
+                    f"{sim.tx_errors} tx errors, rx {sim.rx_counts}")
+            if rclpy.ok():
+                self.get_logger().info(text)
+            else:  # shut down by a signal: the logger's /rosout publisher is gone
+                print(f"[hexo_sim] {text}", file=sys.stderr, flush=True)
             self.finished.set()
 
     def close(self) -> None:
