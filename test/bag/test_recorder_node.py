@@ -168,3 +168,40 @@ def test_play_then_record_preserves_every_message_byte_for_byte(tmp_path):
     recorded = list(BagReader(copy).messages())
     assert [m.data for m in recorded] == original
     assert [m.log_time for m in recorded] == sorted(m.log_time for m in recorded)
+
+
+def test_recorder_with_sim_time_stamps_with_the_players_clock(tmp_path):
+    """--use-sim-time: log times come from /clock (bag time), and discovery still runs before
+    /clock flows (a ROS-clock discovery timer would miss the first messages)."""
+    ros_or_skip()
+    from sensor_msgs.msg import JointState
+
+    from hexo_motion.bag import BagReader, Rosbag2McapWriter
+
+    source = tmp_path / "source"
+    t0 = 50 * 10**9
+    with Rosbag2McapWriter(source) as w:
+        w.add_topic("/sim/js", "sensor_msgs/msg/JointState")
+        for i in range(200):
+            w.write_message("/sim/js", JointState(name=["j"], position=[float(i)]), t0 + i * 5_000_000)
+    copy = tmp_path / "copy"
+    recorder = start(node_cmd("recorder_node", "-o", str(copy), "--topics", "/sim/js", "--use-sim-time"))
+    try:
+        player = subprocess.run(node_cmd("player_node", str(source), "--rate", "2", "--delay", "0.3",
+                                         "--wait-for-subscribers", "30", "--clock-rate", "200"),
+                                capture_output=True, text=True, timeout=60)
+        assert player.returncode == 0, player.stderr
+        time.sleep(0.5)
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=30)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    assert recorder.returncode == 0, err
+    reader = BagReader(copy)
+    recorded = [(m.log_time, reader.deserialize(m).position[0]) for m in reader.messages()]
+    assert [p for _, p in recorded] == [float(i) for i in range(200)]
+    stamps = [t for t, _ in recorded]
+    assert stamps == sorted(stamps)
+    # Bag time (not wall time): within the source's span plus a little clock lag.
+    assert t0 <= stamps[0] and stamps[-1] <= t0 + 199 * 5_000_000 + 10**9

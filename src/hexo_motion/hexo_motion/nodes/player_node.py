@@ -141,6 +141,10 @@ class BagPlayer(Node):
             if bag_start is None:
                 first = message.log_time
                 bag_start = first + int(round(args.start_offset * 1e9))
+                if self.clock_pub is not None:
+                    # Sim-time nodes learn the start time one clock period before the first data.
+                    self.publish_clock(bag_start)
+                    time.sleep(1.0 / args.clock_rate)
                 wall_start = time.monotonic()
             if message.log_time < bag_start:
                 continue

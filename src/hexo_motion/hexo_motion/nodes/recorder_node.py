@@ -27,6 +27,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -124,7 +125,10 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._drain_loop, name="bag-writer", daemon=True)
         self._thread.start()
         self.discover()
-        self.create_timer(max(polling_ms, 10) / 1000.0, self.discover)
+        # Discovery runs on the steady clock: with use_sim_time a ROS-clock timer would not fire
+        # until /clock flows, so topics published before that would be missed.
+        self.create_timer(max(polling_ms, 10) / 1000.0, self.discover,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- discovery --------------------------------------------------------------------------------
 
