@@ -194,15 +194,21 @@ def test_fast_encoder_is_byte_identical_to_the_shared_codec():
     proto_a, proto_b = _proto(), _proto()
     fast = SensorEncoder(proto_a)
     rng = np.random.default_rng(0)
+    assert len(fast._packers) >= 20  # the struct fast path is really exercised
     for spec in proto_b.frames:
-        for _ in range(5):
+        for i in range(40):
             vals = {}
             for s in spec.message.signals:
                 if s.name in (proto_b.mapping.counter_signal, proto_b.mapping.checksum_signal):
                     continue
-                raw = rng.uniform(s.minimum, s.maximum)
-                vals[s.name] = round(raw / s.scale) * s.scale if not s.choices else s.minimum
-            assert fast.encode(spec.name, fast.clip(spec.name, vals)) == proto_b.encode(spec.name, vals), spec.name
+                x = rng.uniform(s.minimum, s.maximum)
+                if s.choices:
+                    x = float(rng.choice(sorted(s.choices)))
+                elif i % 2:  # exact steps and values between steps (rounding must agree too)
+                    x = min(s.maximum, max(s.minimum, round(x / s.scale) * s.scale))
+                vals[s.name] = x
+            vals = fast.clip(spec.name, vals)
+            assert fast.encode(spec.name, vals) == proto_b.encode(spec.name, vals), (spec.name, vals)
 
 
 def test_ground_truth_events_match_the_timeline():

@@ -9,8 +9,16 @@ through the Protocol's own pieces: the mapping's counter signal (+1 mod 256 per 
 `Protocol.checksum` for frames with a CRC. There is no second table of IDs, scales or ranges:
 everything comes from `protocol.spec(name)`. test/sim/test_fast_codec.py proves the bytes are
 identical to `Protocol.encode` for every frame the simulator sends.
+
+Frames whose signals are all byte-aligned little-endian 8/16/32-bit integers (all joint, IMU,
+force and shoe frames of the HEXO DBC) skip cantools' generic bit packer: each value goes
+through that signal's own cantools conversion (`signal.conversion.numeric_scaled_to_raw`, the
+same rounding) and the raw integers are packed with one precompiled `struct` layout built from
+the signals' start bits and lengths at start-up. Other frames use cantools' encoder.
 """
 from __future__ import annotations
+
+import struct
 
 import can
 
@@ -24,8 +32,32 @@ class SensorEncoder:
         self._checksum_signal = protocol.mapping.checksum_signal
         self._counters: dict[str, int] = {}
         self._ranges = {}
+        self._packers: dict[str, tuple] = {}
         for spec in protocol.frames:
             self._ranges[spec.name] = {s.name: (s.minimum, s.maximum) for s in spec.message.signals}
+            packer = self._struct_layout(spec)
+            if packer is not None:
+                self._packers[spec.name] = packer
+
+    @staticmethod
+    def _struct_layout(spec):
+        """(struct.Struct, [(signal name, conversion)]) when every signal is a byte-aligned
+        little-endian 8/16/32-bit integer, else None."""
+        codes = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
+        sigs = sorted(spec.message.signals, key=lambda s: s.start)
+        fmt, pos, order = "<", 0, []
+        for s in sigs:
+            code = codes.get((s.length, bool(s.is_signed)))
+            if (code is None or s.start % 8 or s.byte_order != "little_endian" or s.is_float
+                    or s.multiplexer_ids or s.is_multiplexer or s.start // 8 < pos):
+                return None
+            fmt += "x" * (s.start // 8 - pos) + code
+            pos = s.start // 8 + s.length // 8
+            order.append((s.name, s.conversion))
+        if pos > spec.length or spec.message.is_multiplexed():
+            return None
+        fmt += "x" * (spec.length - pos)
+        return struct.Struct(fmt), order
 
     def clip(self, name: str, values: dict) -> dict:
         """Values saturated to their DBC [min|max] (what a saturating sensor would report)."""
@@ -47,7 +79,12 @@ class SensorEncoder:
             vals[self._counter_signal] = c
         if spec.crc_byte is not None:
             vals[self._checksum_signal] = 0
-        data = bytearray(spec.message.encode(vals, scaling=True, strict=False))
+        packer = self._packers.get(name)
+        if packer is not None:
+            layout, order = packer
+            data = bytearray(layout.pack(*[conv.numeric_scaled_to_raw(vals[sig]) for sig, conv in order]))
+        else:
+            data = bytearray(spec.message.encode(vals, scaling=True, strict=False))
         if spec.crc_byte is not None:
             data[spec.crc_byte] = Protocol.checksum(spec.frame_id, data, spec.crc_byte)
         return bytes(data)
