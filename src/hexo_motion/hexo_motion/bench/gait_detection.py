@@ -218,7 +218,8 @@ def evaluate_nonan(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, seed
         ref_hs, ref_to = _nonan_reference(rec)
         load = contact_load_proxy(rec.time_s, rec.contact, body_weight, rng, noise_fraction=noise_fraction)
         runs = {
-            "force_known_weight": detect_force_events(rec.time_s, load, leg=rec.side, body_weight=body_weight),
+            "force_known_weight": detect_force_events(rec.time_s, load, leg=rec.side,
+                                                      body_weight=body_weight),
             "force_auto_weight": detect_force_events(rec.time_s, load, leg=rec.side),
         }
         for seg in ("foot", "shank"):
@@ -408,11 +409,13 @@ def format_text(res: dict) -> str:
     st = ph.get("nonan_real_cadence_step")
     if st:
         lines.append(f"real cadence step (NONAN young -> middle, {st['from_s']:.3f} s -> {st['to_s']:.3f} s "
-                     f"strides): within 5 % after median3 {st['median3']} cycles, ewma0.5 {st['ewma0.5']} cycles")
+                     f"strides): within 5 % after median3 {st['median3']} cycles, "
+                     f"ewma0.5 {st['ewma0.5']} cycles")
     for name, r in ph.get("nonan_prediction", {}).items():
         lines.append(f"NONAN cycle-duration prediction ({name}): {r['cycles']} cycles, mean error "
                      f"{r['duration_error_mean_pct']:.2f} %, p95 {r['duration_error_p95_pct']:.2f} %, "
-                     f"phase reached at the true strike {r['phase_at_strike_min']:.3f}..{r['phase_at_strike_max']:.3f}")
+                     f"phase reached at the true strike "
+                     f"{r['phase_at_strike_min']:.3f}..{r['phase_at_strike_max']:.3f}")
     for r in res.get("ipol_sensitivity", []):
         lines.append(_line("IPOL all, " + ", ".join(f"{k}={v}" for k, v in r["params"].items()), r))
     lines.append(f"({res['seconds']:.1f} s)")
@@ -421,7 +424,8 @@ def format_text(res: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hexo-gait-validate", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", default=None, help="gait data folder (default: ../shared/data/gait or HEXO_GAIT_DATA)")
+    ap.add_argument("--data", default=None,
+                    help="gait data folder (default: ../shared/data/gait or HEXO_GAIT_DATA)")
     ap.add_argument("--out", default=None, help="write gait_detection.json into this folder")
     ap.add_argument("--json", action="store_true", help="print JSON instead of text")
     ap.add_argument("--sensitivity", action="store_true",

@@ -112,7 +112,8 @@ class StrikeValidator:
                      "regime_tolerance"):
             _positive(name, getattr(self, name))
         if not self.min_cycle_s < self.max_cycle_s:
-            raise ValueError(f"min_cycle_s ({self.min_cycle_s}) must be below max_cycle_s ({self.max_cycle_s})")
+            raise ValueError(f"min_cycle_s ({self.min_cycle_s}) must be below "
+                             f"max_cycle_s ({self.max_cycle_s})")
         if self.short_ratio >= 1.0 or self.missed_ratio <= 1.0:
             raise ValueError("short_ratio must be < 1 and missed_ratio > 1")
         if int(self.history) < 1:
@@ -279,9 +280,10 @@ class ForceEventDetector:
                                             "contact start not observed", math.nan, t, "force"))
                     return events
                 if contact < self.min_contact_s:
-                    events.append(GaitEvent(t_off, self.leg, TOE_OFF, False, False,
-                                            f"contact of {contact * 1e3:.0f} ms shorter than "
-                                            f"{self.min_contact_s * 1e3:.0f} ms (bounce)", math.nan, t, "force"))
+                    reason = (f"contact of {contact * 1e3:.0f} ms shorter than "
+                              f"{self.min_contact_s * 1e3:.0f} ms (bounce)")
+                    events.append(GaitEvent(t_off, self.leg, TOE_OFF, False, False, reason,
+                                            math.nan, t, "force"))
                 else:
                     if self.body_weight is None:
                         self._peaks.append(self._stance_peak)
@@ -374,7 +376,9 @@ class GyroEventDetector:
     @property
     def swing_threshold(self) -> float:
         a = self.amplitude
-        return self.min_swing_rate if not math.isfinite(a) else max(self.min_swing_rate, self.swing_fraction * a)
+        if not math.isfinite(a):
+            return self.min_swing_rate
+        return max(self.min_swing_rate, self.swing_fraction * a)
 
     def _smooth(self, t: float, x: float) -> tuple[float, float]:
         """Causal moving average; returns (delay-corrected time, smoothed value)."""
@@ -385,7 +389,8 @@ class GyroEventDetector:
         if self._window is None:
             if self._dt_est is None:
                 return t, x
-            self._window = max(1, int(round(self.smoothing_s / self._dt_est)) + 1) if self.smoothing_s > 0 else 1
+            samples = int(round(self.smoothing_s / self._dt_est)) + 1 if self.smoothing_s > 0 else 1
+            self._window = max(1, samples)
         self._buf.append(x)
         self._buf_sum += x
         if len(self._buf) > self._window:
@@ -417,7 +422,8 @@ class GyroEventDetector:
                 self._peak = w
                 to_val, to_t = self._to_min
                 if to_val < 0.0:
-                    # Toe-off between the push-off rate peak and the rise through zero (mirror of the strike rule).
+                    # Toe-off between the push-off rate peak and the rise through zero
+                    # (mirror of the strike rule).
                     t_to = to_t if math.isnan(self._zc_up) else 0.5 * (to_t + self._zc_up)
                     events.append(GaitEvent(t_to, self.leg, TOE_OFF, True, False, "", math.nan, t, "gyro"))
                 self._to_min = (math.inf, math.nan)

@@ -153,15 +153,17 @@ def phase_from_events(time_s, events: Iterable[GaitEvent], leg: str, **params):
     t = np.asarray(time_s, dtype=float)
     if t.ndim != 1 or np.any(np.diff(t) < 0):
         raise ValueError("time_s must be a 1-D non-decreasing array")
-    evs = sorted((e for e in events if e.leg == leg),
-                 key=lambda e: e.detected_at if math.isfinite(e.detected_at) else e.time)
+    def due_time(e: GaitEvent) -> float:
+        return e.detected_at if math.isfinite(e.detected_at) else e.time
+
+    evs = sorted((e for e in events if e.leg == leg), key=due_time)
     est = PhaseEstimator(leg, **params)
     z = np.empty(t.size)
     rate = np.empty(t.size)
     k = 0
     for i, ti in enumerate(t):
         due = []
-        while k < len(evs) and (evs[k].detected_at if math.isfinite(evs[k].detected_at) else evs[k].time) <= ti:
+        while k < len(evs) and due_time(evs[k]) <= ti:
             due.append(evs[k])
             k += 1
         s = est.update(ti, due)
