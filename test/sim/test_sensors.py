@@ -6,7 +6,7 @@ import pytest
 
 from hexo_sim_node.exoskeleton import CMD_HOLD, CMD_TRACK, FAULTS, MODES, ExoParams, Exoskeleton
 from hexo_sim_node.gait_clock import GRAVITY, LEFT, RIGHT
-from hexo_sim_node.imu import PelvisImuModel, rotation_from_euler, quaternion_from_euler
+from hexo_sim_node.imu import PelvisImuModel, rotation_from_euler
 from hexo_sim_node.shoes import ShoeModel
 from hexo_sim_node.subjects import get_subject
 from hexo_sim_node.wearer import VirtualWearer

@@ -1,5 +1,4 @@
 """The ROS shell: ground truth and /clock are published, the node stops by itself (virtual CAN bus)."""
-import threading
 import time
 
 import pytest

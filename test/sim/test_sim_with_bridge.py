@@ -5,7 +5,6 @@ import pathlib
 
 import can
 import numpy as np
-import pytest
 
 from hexo_can_bridge.core import BridgeCore
 from hexo_can_bridge.protocol import Protocol

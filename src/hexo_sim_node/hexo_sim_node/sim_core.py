@@ -10,7 +10,8 @@ default the greatest common divisor of the DBC cycle times = 1 ms):
    added, the value is clipped to the signal's DBC range (sensor saturation) and the frame is
    encoded through the shared codec (hexo_can_bridge.protocol.Protocol: IDs, scales, counters
    and CRCs come from config/hexo.dbc and config/can_mapping.yaml only) and sent;
-3. the ground truth of this instant is kept in ``truth`` (see GroundTruth).
+3. the ground truth of this instant is kept in ``truth`` (see GroundTruth; it is refreshed on
+   every tick that sends a periodic frame, i.e. at least every 2 ms).
 
 Deterministic for a given seed: the wearer's walk and the sensor noise use separate streams
 spawned from the seed, so enabling noise does not change the walk.
@@ -18,23 +19,25 @@ spawned from the seed, so enabling noise does not change the walk.
     sim = SimCore(subject="train_1", seed=3, bus=can.Bus(interface="virtual", channel="hexo"))
     sim.run_for(10.0)                # as fast as possible
     sim.run_for(5.0, real_time=True) # paced to the wall clock
-    sim.truth.position, sim.events
+    sim.truth.wearer.position, sim.truth.joints.torque, sim.events
+    sim.receive_frame(msg)           # apply a command frame without a bus
+    sim.muted = {"SHOE_L"}           # a sensor goes silent (staleness tests)
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import reduce
 from typing import Callable
 
 import can
 import numpy as np
 
-from hexo_can_bridge.protocol import (ChecksumError, DlcError, FrameError, HLC_NODE, Protocol, RangeError)
+from hexo_can_bridge.protocol import FrameError, HLC_NODE, Protocol, RangeError
 
 from .fast_codec import SensorEncoder
-from .exoskeleton import FAULTS, MODES, N_JOINTS, ExoParams, Exoskeleton, JointOutput
+from .exoskeleton import FAULTS, MODES, ExoParams, Exoskeleton, JointOutput
 from .gait_clock import LEFT, RIGHT
 from .imu import BackForceSensors, ImuState, PelvisImuModel, ShankImuModel
 from .shoes import ShoeModel
