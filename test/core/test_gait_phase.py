@@ -158,3 +158,39 @@ def test_tracker_end_to_end_from_force_samples():
     assert z[i] == pytest.approx(0.5, abs=0.01)
     with pytest.raises(ValueError, match="leg"):
         GaitPhaseTracker(LegEventTracker("R", ForceEventDetector("R", body_weight=700.0)), PhaseEstimator("L"))
+
+
+def test_gyro_to_phase_follows_a_cadence_step_end_to_end():
+    """Detector in the loop: foot-rate cycles of 1.0 s then 0.8 s (swing lobe and landing dip
+    scaled with the period); after 2 cycles at the new cadence the estimate is 0.8 s."""
+    from hexo_motion.core.gait_events import GyroEventDetector
+
+    fs = 200.0
+    periods = np.r_[np.full(6, 1.0), np.full(6, 0.8)]
+    starts = 0.3 + np.r_[0.0, np.cumsum(periods[:-1])]
+    t = np.arange(0.0, starts[-1] + periods[-1] + 0.3, 1.0 / fs)
+    rate = np.zeros_like(t)
+    for t0, p in zip(starts, periods):
+        u = (t - t0) / p
+        m = (u >= 0.62) & (u < 0.96)
+        rate[m] += 5.0 * np.sin(np.pi * (u[m] - 0.62) / 0.34)
+        m = (u >= 0.96) & (u < 1.08)
+        rate[m] -= 3.0 * np.sin(np.pi * (u[m] - 0.96) / 0.12)
+    true_strikes = starts + 0.99 * periods        # midpoint of the zero crossing (0.96) and dip (1.02)
+    tracker = GaitPhaseTracker(LegEventTracker("L", gyro=GyroEventDetector("L", smoothing_s=0.0)))
+    durations = {}
+    for ti, ri in zip(t, rate):
+        state, events = tracker.update(ti, gyro_rate=ri)
+        for e in events:
+            if e.is_heel_strike and e.accepted:
+                durations[round(e.time, 3)] = tracker.phase.cycle_duration
+    strikes = np.array(sorted(durations))
+    np.testing.assert_allclose(strikes, true_strikes, atol=1.0 / fs)
+    est = np.array([durations[s] for s in sorted(durations)])
+    # Strike i (at start_i + 0.99 period_i) closes a cycle of period_{i-1} + 0.99 (period_i -
+    # period_{i-1}): strike 6 closes the first cycle at the new cadence (0.802 s).
+    new_cycles = np.arange(len(strikes)) - 5
+    assert est[0] == pytest.approx(1.1)                  # the initial guess before any cycle
+    np.testing.assert_allclose(est[1:6], 1.0, atol=0.01)
+    assert est[6] == pytest.approx(1.0, abs=0.01)        # median(1, 1, 0.8): not yet
+    np.testing.assert_allclose(est[new_cycles >= 2], 0.8, atol=0.01)   # followed within 2 cycles
