@@ -261,3 +261,15 @@ def test_assist_mode_moves_the_joint_toward_the_reference():
     assert tr.exo_mode == MODES["ASSIST"]
     assert tr.joints.position[0] == pytest.approx(tr.wearer.position[0] + a * (0.9 - tr.wearer.position[0]))
     assert tr.joints.position[1] == tr.wearer.position[1]  # no reference on the knee
+
+
+def test_simulator_core_runs_without_ros():
+    """Everything but sim_node must import without rclpy (the demo and the tests drive it bare)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, hexo_sim_node.sim_core, hexo_sim_node.bench; "
+            "sys.exit(1 if 'rclpy' in sys.modules else 0)")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    assert subprocess.run([sys.executable, "-c", code], env=env, timeout=60).returncode == 0
