@@ -116,3 +116,27 @@ def test_topics_of_a_truncated_file_come_from_a_scan(intact, tmp_path):
     assert list(topics) == ["/joint_states"]
     assert topics["/joint_states"].type_name == "sensor_msgs/msg/JointState"
     assert topics["/joint_states"].message_count is None  # no statistics in a cut file
+
+
+def test_bag_of_a_killed_writer_reads_up_to_the_last_flushed_chunk(tmp_path):
+    """No close(): no metadata.yaml, no summary, a partial last chunk -- what SIGKILL leaves."""
+    ros_or_skip()
+    from sensor_msgs.msg import JointState
+
+    from hexo_motion.bag import BagReadError, BagReader, Rosbag2McapWriter
+
+    bag = tmp_path / "killed"
+    w = Rosbag2McapWriter(bag, chunk_size=1024, max_bag_size=4096, fsync=False)
+    w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    for i in range(500):
+        w.write_message("/joint_states", JointState(name=["j"], position=[float(i)]), 10**9 + i * 10**6)
+    w._open.stream.flush()  # the OS has what the process wrote; the writer is never closed
+    assert not (bag / "metadata.yaml").exists() and len(w.files) > 1
+    reader = BagReader(bag)
+    assert reader.files == w.files  # found by name order without metadata.yaml
+    got = []
+    with pytest.raises(BagReadError) as info:
+        for m in reader.messages():
+            got.append(reader.deserialize(m).position[0])
+    assert info.value.kind == "truncated" and info.value.path == w.files[-1]
+    assert got == [float(i) for i in range(len(got))] and len(got) > 300

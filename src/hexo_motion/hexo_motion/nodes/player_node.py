@@ -49,7 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
                    help="before playing, wait up to this long until every played topic has a "
                         "matched subscriber (then play anyway, with a warning)")
-    p.add_argument("--qos-depth", type=int, default=10, help="minimum keep_last depth offered")
+    p.add_argument("--qos-depth", type=int, default=100,
+                   help="minimum keep_last depth offered (default 100: rosbag2 uses 10, which lets "
+                        "a reliable publisher overwrite samples a slow subscriber has not taken "
+                        "yet when replaying 500 Hz topics faster than real time)")
     p.add_argument("--node-name", default="hexo_bag_player")
     return p
 
