@@ -156,6 +156,10 @@ def test_nonan_kinematic_detector_on_the_foot_pitch_rate(nonan):
     assert foot["heel_strike"]["detection_rate"] >= 0.99 and foot["heel_strike"]["false_positives"] == 0
     assert foot["heel_strike"]["mae_ms"] <= 8.0
     assert foot["toe_off"]["mae_ms"] <= 20.0
+    # Why the midpoint rule: either feature alone is ~30 ms off on the foot (early / late).
+    for rule in ("zero_crossing", "landing_peak"):
+        alone = nonan[f"gyro_foot_pitch_rate_{rule}"]["heel_strike"]
+        assert alone["mae_ms"] > 3 * foot["heel_strike"]["mae_ms"], rule
     # The shank is a poorer strike sensor (measured 26 ms): kept as a bound, documented.
     shank = nonan["gyro_shank_pitch_rate"]
     assert shank["heel_strike"]["detection_rate"] >= 0.99 and shank["heel_strike"]["mae_ms"] <= 35.0

@@ -30,6 +30,8 @@ Measured (this machine's copy of the data, defaults, 100 ms matching):
   (``--sensitivity``) moves the MAE by < 1 ms (except no smoothing at all: 18.6 ms).
 * NONAN: force on the contact-derived load 1.4 ms (known or auto-calibrated weight), foot pitch
   rate 3.7 ms, shank pitch rate 26 ms (late: the shank is a poorer strike sensor), 100 % detected.
+  Strike-rule ablation (foot): zero crossing alone 30 ms early, landing peak alone 28 ms late
+  (IPOL: 33 / 27 ms) against 3.7 ms (IPOL 14.3 ms) for their midpoint.
 * Phase rate: a cadence step is followed within 2 cycles (median of 3), 3 cycles (EWMA 0.5),
   also on real strides (1.13 s -> 0.89 s); stride prediction error 1.0 % mean, 2.6 % p95.
 
@@ -227,6 +229,9 @@ def evaluate_nonan(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, seed
             rate = np.diff(ang) / np.diff(rec.time_s)
             t_mid = 0.5 * (rec.time_s[1:] + rec.time_s[:-1])   # a backward difference is centred there
             runs[f"gyro_{seg}_pitch_rate"] = detect_gyro_events(t_mid, rate, leg=rec.side)
+            for rule in ("zero_crossing", "landing_peak"):
+                runs[f"gyro_{seg}_pitch_rate_{rule}"] = detect_gyro_events(t_mid, rate, leg=rec.side,
+                                                                           strike_rule=rule)
         for name, events in runs.items():
             p = parts.setdefault(name, {"hs": [], "to": [], "invalid": 0, "rejected": 0})
             # Reference strikes after the detector could have seen an unloaded foot (first contact
@@ -368,7 +373,7 @@ def run(out_dir=None, data_dir=None, sensitivity: bool = False) -> dict:
 def _line(name: str, s: dict) -> str:
     lat = (f"  latency {s['latency_median_ms']:4.0f}/{s['latency_p95_ms']:4.0f}"
            if "latency_median_ms" in s else "")
-    return (f"  {name:<34} n={s['n_reference']:5d}  detected {100 * s['detection_rate']:5.1f} %  "
+    return (f"  {name:<48} n={s['n_reference']:5d}  detected {100 * s['detection_rate']:5.1f} %  "
             f"FP {s['false_positives']:4d}  MAE {s['mae_ms']:5.1f} ms  median {s['median_abs_ms']:5.1f}  "
             f"p95 {s['p95_abs_ms']:6.1f}  bias {s['bias_ms']:+6.1f}{lat}")
 

@@ -38,6 +38,7 @@ from typing import Iterable, Optional
 
 import numpy as np
 
+STRIKE_RULES = ("midpoint", "zero_crossing", "landing_peak")
 HEEL_STRIKE = "heel_strike"
 TOE_OFF = "toe_off"
 LEGS = ("L", "R")
@@ -323,7 +324,9 @@ class GyroEventDetector:
        it (or ``strike_window_s`` after the crossing). A shallow dip followed by a rise back above
        ``rise_fraction`` x amplitude is a hesitation in terminal swing (seen on real IMU data: the
        foot hovers, then lands): back to 2, the landing comes with the next crossing.
-       Heel strike = midpoint between the zero crossing and the landing peak.
+       Heel strike = midpoint between the zero crossing and the landing peak
+       (``strike_rule="midpoint"``; ``"zero_crossing"`` and ``"landing_peak"`` report either
+       feature alone: on the shank the crossing is ~30 ms early, i.e. predictive, see the bench).
 
     All thresholds are fractions of the wearer's own recent swing amplitude, so the same defaults
     work for slow and fast walkers, foot and shank. The signal is smoothed with a causal moving
@@ -335,8 +338,8 @@ class GyroEventDetector:
     def __init__(self, leg: str, sign: float = 1.0, swing_fraction: float = 0.4,
                  min_swing_rate: float = 1.0, smoothing_s: float = 0.02, min_stance_s: float = 0.2,
                  strike_window_s: float = 0.12, rise_fraction: float = 0.1, dip_fraction: float = 0.25,
-                 max_swing_s: float = 1.0,
-                 amplitude_history: int = 5, validator: Optional[StrikeValidator] = None):
+                 max_swing_s: float = 1.0, amplitude_history: int = 5,
+                 strike_rule: str = "midpoint", validator: Optional[StrikeValidator] = None):
         self.leg = _check_leg(leg)
         if sign not in (1, -1, 1.0, -1.0):
             raise ValueError(f"sign must be +1 or -1, got {sign!r}")
@@ -351,6 +354,9 @@ class GyroEventDetector:
         self.rise_fraction = _positive("rise_fraction", rise_fraction)
         self.dip_fraction = _positive("dip_fraction", dip_fraction)
         self.max_swing_s = _positive("max_swing_s", max_swing_s)
+        if strike_rule not in STRIKE_RULES:
+            raise ValueError(f"strike_rule must be one of {STRIKE_RULES}, got {strike_rule!r}")
+        self.strike_rule = strike_rule
         self.validator = validator if validator is not None else StrikeValidator()
         self._amplitudes = deque(maxlen=int(amplitude_history))
         self._buf: deque = deque()
@@ -446,7 +452,12 @@ class GyroEventDetector:
                 return events
             risen = significant and w > self._dip[0] + self.rise_fraction * amp
             if risen or ts - self._zc > self.strike_window_s:
-                t_hs = 0.5 * (self._zc + self._dip[1])
+                if self.strike_rule == "midpoint":
+                    t_hs = 0.5 * (self._zc + self._dip[1])
+                elif self.strike_rule == "zero_crossing":
+                    t_hs = self._zc
+                else:
+                    t_hs = self._dip[1]
                 self._amplitudes.append(self._peak)
                 self._last_strike_t = ts
                 self.state = "stance"
