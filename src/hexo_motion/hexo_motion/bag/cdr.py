@@ -82,3 +82,10 @@ def trim_serialized(msg, data: bytes) -> bytes:
     except (UnsupportedTypeError, KeyError, AttributeError):
         return data
     return data[:n] if 4 < n <= len(data) else data
+
+
+def serialize(msg) -> bytes:
+    """CDR bytes of an rclpy message exactly as DDS carries them (rclpy's, trimmed)."""
+    from rclpy.serialization import serialize_message
+
+    return trim_serialized(msg, serialize_message(msg))

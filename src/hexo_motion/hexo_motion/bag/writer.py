@@ -161,7 +161,13 @@ class Rosbag2McapWriter:
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
               sequence: int = 0) -> None:
-        """Append one serialized (CDR) message; ``log_time_ns`` is rosbag2's recv_timestamp."""
+        """Append one serialized (CDR) message; ``log_time_ns`` is rosbag2's recv_timestamp.
+
+        ``data`` must be the exact CDR payload, as a DDS subscription delivers it. Do not pass
+        ``rclpy.serialization.serialize_message`` output directly: it carries up to 8 trailing
+        uninitialised bytes that strict readers (rosbags) reject; use :meth:`write_message` or
+        :func:`hexo_motion.bag.serialize`.
+        """
         log_time_ns = int(log_time_ns)
         with self._lock:
             self._check_open()
@@ -188,12 +194,9 @@ class Rosbag2McapWriter:
     def write_message(self, topic: str, msg, log_time_ns: int, publish_time_ns: int | None = None,
                       sequence: int = 0) -> None:
         """Serialize an rclpy message with rclpy's CDR (trimmed to its exact length) and append it."""
-        from rclpy.serialization import serialize_message
+        from .cdr import serialize
 
-        from .cdr import trim_serialized
-
-        data = trim_serialized(msg, serialize_message(msg))
-        self.write(topic, data, log_time_ns, publish_time_ns, sequence)
+        self.write(topic, serialize(msg), log_time_ns, publish_time_ns, sequence)
 
     def close(self) -> None:
         """Finish the open file (final metadata record, summary, fsync), then metadata.yaml."""
