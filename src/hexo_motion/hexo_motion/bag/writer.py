@@ -164,7 +164,7 @@ class Rosbag2McapWriter:
         """Append one serialized (CDR) message; ``log_time_ns`` is rosbag2's recv_timestamp.
 
         ``data`` must be the exact CDR payload, as a DDS subscription delivers it. Do not pass
-        ``rclpy.serialization.serialize_message`` output directly: it carries up to 8 trailing
+        ``rclpy.serialization.serialize_message`` output directly: it carries a few trailing
         uninitialised bytes that strict readers (rosbags) reject; use :meth:`write_message` or
         :func:`hexo_motion.bag.serialize`.
         """
