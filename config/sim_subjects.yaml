@@ -126,3 +126,6 @@ exoskeleton:
     fts_force_n: 0.5
     fts_torque_nm: 0.02
     shoe_n: 2.0
+    #: per-sensor calibration error of the shoes, drawn once per run: gain (relative) and offset (N)
+    shoe_gain_cv: 0.05
+    shoe_offset_n: 3.0

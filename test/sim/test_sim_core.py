@@ -85,8 +85,10 @@ def test_every_frame_decodes_and_carries_the_truth_within_quantization():
             assert abs(d.values["position"] - tr.wearer.position[j]) <= q / 2 + sim.exo.params.encoder_resolution[j]
             checked += 1
         elif d.name == "SHOE_L":
-            assert d.values["heel_force"] + d.values["forefoot_force"] == pytest.approx(
-                tr.shoe_forces[0].sum(), abs=0.1 + 6 * sim.exo.params.noise["shoe_n"])
+            # the run's calibration error (gain, offset per sensor) plus 2 N noise, clipped at 0
+            expected = np.maximum(0.0, tr.shoe_forces[0] * sim._shoe_gain[0] + sim._shoe_offset[0])
+            got = np.array([d.values["heel_force"], d.values["forefoot_force"]])
+            np.testing.assert_allclose(got, expected, atol=0.1 + 6 * sim.exo.params.noise["shoe_n"])
         elif d.name == "IMU_QUAT":
             got = np.array([d.values[k] for k in ("quat_w", "quat_x", "quat_y", "quat_z")])
             np.testing.assert_allclose(got, tr.imu.quaternion, atol=2 ** -15 + 1e-12)

@@ -60,7 +60,8 @@ class ExoParams:
     temperature_c: float = 35.0
     noise: dict = field(default_factory=lambda: {
         "encoder_velocity_rad_s": 0.005, "torque_nm": 0.15, "torque_bias_nm": 0.05, "imu_acc_m_s2": 0.03,
-        "imu_gyro_rad_s": 0.003, "fts_force_n": 0.5, "fts_torque_nm": 0.02, "shoe_n": 2.0})
+        "imu_gyro_rad_s": 0.003, "fts_force_n": 0.5, "fts_torque_nm": 0.02, "shoe_n": 2.0,
+        "shoe_gain_cv": 0.05, "shoe_offset_n": 3.0})
 
     @classmethod
     def from_config(cls, cfg: dict | None) -> "ExoParams":

@@ -98,6 +98,10 @@ class SimCore:
         self.imu_location = imu_location
         self.shank_imu = ShankImuModel(self.profile, imu_location.split("_")[0]) if imu_location != "pelvis" else None
         self.back_sensors = BackForceSensors()
+        # Shoe sensors are not perfectly calibrated: a gain and an offset per sensor, per run.
+        n = exo_params.noise
+        self._shoe_gain = 1.0 + self.noise_scale * n["shoe_gain_cv"] * self._rng.standard_normal((2, 2))
+        self._shoe_offset = self.noise_scale * n["shoe_offset_n"] * self._rng.standard_normal((2, 2))
         self._check_protocol()
         self._build_schedule(dt)
         self.tick = 0
@@ -282,7 +286,8 @@ class SimCore:
         if kind == "shoe":
             leg = LEFT if sub == "left" else RIGHT
             ff = m.shoes[sub]
-            f = np.maximum(0.0, truth.shoe_forces[leg] + self._noise("shoe_n", 2))
+            f = np.maximum(0.0, truth.shoe_forces[leg] * self._shoe_gain[leg] + self._shoe_offset[leg]
+                           + self._noise("shoe_n", 2))
             return {ff.signal("heel"): f[0], ff.signal("forefoot"): f[1]}
         if kind == "status":
             ff = m.status["status"]
