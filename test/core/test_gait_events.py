@@ -145,17 +145,24 @@ def judge(times, **params):
 
 
 def test_validator_cases_by_hand():
-    res = judge([0.0, 1.0, 1.2, 2.0, 3.0, 3.45, 4.0, 6.0, 7.0, 11.0])
+    res = judge([0.0, 1.0, 2.0, 3.0, 3.2, 4.0, 5.0, 5.45, 6.0, 8.0, 9.0, 13.0])
     acc = [r[0] for r in res]
     valid = [r[1] for r in res]
-    assert acc == [True, True, False, True, True, False, True, True, True, True]
-    assert "refractory" in res[2][3]                    # 0.2 s after the previous strike
-    assert "spurious" in res[5][3]                      # 0.45 s = 0.45x the 1.0 s median
-    assert "missed" in res[7][3] and not valid[7]       # 2.0 s = 2x the median
-    assert valid[8]                                     # back to 1.0 s
-    assert "longer than the maximum" in res[9][3] and not valid[9]
-    # The rejected strikes did not move the anchor: the 4.0 s strike closes a 1.0 s cycle.
-    assert res[6][2] == pytest.approx(1.0)
+    assert acc == [True, True, True, True, False, True, True, False, True, True, True, True]
+    assert "refractory" in res[4][3]                    # 0.2 s after the previous strike
+    assert "spurious" in res[7][3]                      # 0.45 s = 0.45x the 1.0 s median
+    assert "missed" in res[9][3] and not valid[9]       # 2.0 s = 2x the median
+    assert valid[10]                                    # back to 1.0 s
+    assert "longer than the maximum" in res[11][3] and not valid[11]
+    # The rejected strikes did not move the anchor: 4.0 and 6.0 close 1.0 s cycles.
+    assert res[5][2] == pytest.approx(1.0) and res[8][2] == pytest.approx(1.0)
+
+
+def test_validator_relative_checks_wait_for_three_cycles():
+    # Gait initiation: one long (but < max) cycle first must not make the normal ones "spurious".
+    res = judge([0.0, 2.5, 3.5, 4.5, 5.5])
+    assert all(r[0] and r[1] for r in res[1:])
+    assert StrikeValidator().check(0.0)[3].startswith("first strike")
 
 
 def test_validator_accepts_a_sustained_slowdown_as_a_new_cadence():
@@ -330,20 +337,23 @@ def test_cycles_from_events_keep_the_validator_verdicts():
 def test_tracker_switches_to_gyro_when_the_shoe_reads_a_stuck_zero():
     periods = np.full(14, 1.0)
     t, rate, feats = synthetic_walk(periods, np.full(14, 5.0))
-    strikes = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])
+    strikes = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])     # 1.29, 2.29, ...
     load = trapezoid_load(t, strikes, strikes + 0.6)
-    load[t > 4.0] = 0.0                               # finite but dead from 4 s on
+    load[t > 5.5] = 0.0                               # finite but dead from 5.5 s on
     tracker = LegEventTracker("R", ForceEventDetector("R", body_weight=BW),
-                              GyroEventDetector("R", smoothing_s=0.0), force_silence_s=2.5)
+                              GyroEventDetector("R", smoothing_s=0.0), force_silence_s=1.2,
+                              silent_strikes=1)
     events, sources = [], []
     for ti, li, ri in zip(t, load, rate):
         events += tracker.update(ti, heel=li, gyro_rate=ri)
         sources.append(tracker.source)
     got = np.array([e.time for e in events if e.is_heel_strike and e.accepted])
-    # Strikes at ~4.3 .. 6.3 s fall in the silence window: those cycles are missed (flagged), then
-    # the gyroscope takes over after 2 shadow strikes and 2.5 s without a force strike.
+    # The strike at 6.29 s is seen only by the shadow gyroscope; 1.2 s after the last force strike
+    # (5.29 s) the gyroscope is in charge, so every strike from 7.29 s on is reported once, and
+    # the 2 s cycle 5.29 -> 7.29 is flagged as containing a missed strike.
     assert sources[0] == "force" and sources[-1] == "gyro"
-    later = strikes[strikes > 7.0]
-    np.testing.assert_allclose(got[got > 7.0], later, atol=0.01)
+    np.testing.assert_allclose(got[got < 6.0], strikes[strikes < 6.0], atol=0.01)
+    np.testing.assert_allclose(got[got > 6.0], strikes[strikes > 7.0], atol=0.01)
     flagged = [e for e in events if e.is_heel_strike and e.accepted and not e.cycle_valid]
-    assert any("missed" in e.reason for e in flagged)
+    assert len(flagged) == 2 and "missed" in flagged[1].reason          # [0] is the first strike
+    assert flagged[1].cycle_duration == pytest.approx(2.0, abs=0.01)

@@ -104,6 +104,7 @@ class StrikeValidator:
     history: int = 5
     regime_change_cycles: int = 2
     regime_tolerance: float = 0.2
+    ratio_min_cycles: int = 3
     last_strike: Optional[float] = field(default=None, init=False)
     _valid: deque = field(default=None, init=False, repr=False)
     _odd: list = field(default_factory=list, init=False, repr=False)
@@ -119,12 +120,19 @@ class StrikeValidator:
             raise ValueError("short_ratio must be < 1 and missed_ratio > 1")
         if int(self.history) < 1:
             raise ValueError(f"history must be >= 1, got {self.history!r}")
+        if not 1 <= int(self.ratio_min_cycles) <= int(self.history):
+            raise ValueError(f"ratio_min_cycles must be in [1, history], got {self.ratio_min_cycles!r}")
         self._valid = deque(maxlen=int(self.history))
 
     @property
     def median_cycle(self) -> float:
         """Median of the recent valid cycle durations (NaN before the first one)."""
         return float(np.median(self._valid)) if self._valid else math.nan
+
+    def _reference_cycle(self) -> float:
+        """The median the relative checks use: only once ``ratio_min_cycles`` cycles back it, so a
+        single odd cycle (gait initiation after a short stop) cannot make normal ones look wrong."""
+        return self.median_cycle if len(self._valid) >= self.ratio_min_cycles else math.nan
 
     @property
     def recent_cycles(self) -> tuple[float, ...]:
@@ -143,7 +151,7 @@ class StrikeValidator:
             self.last_strike = t
             return True, False, math.nan, "first strike: no previous cycle"
         dt = t - self.last_strike
-        med = self.median_cycle
+        med = self._reference_cycle()
         if dt < self.refractory_s:
             return False, False, dt, (f"double strike {dt * 1e3:.0f} ms after the previous one "
                                       f"(inside the {self.refractory_s * 1e3:.0f} ms refractory time)")
