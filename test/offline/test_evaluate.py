@@ -19,10 +19,13 @@ from hexo_motion.offline.learn import learn_from_bags  # noqa: E402
 def test_summary_definitions_by_hand():
     r = [1.0, 0.5, 0.3, 0.2, 0.2, 0.2, 0.2, 0.21, 0.19, 0.2]
     s = series_summary(r)
-    # after = median of the last 5 = 0.2; running medians of 3: 0.5, 0.3, 0.2, 0.2, ... ; the
-    # last one above 1.1 x 0.2 starts at cycle 2, so the median stays low from cycle 3 on
+    # after = median of the last 5 = 0.2, band 0.2 + max(0.02, 0.01) = 0.22; running medians of 3:
+    # 0.5, 0.3, 0.2, 0.2, ...: the last one above the band starts at cycle 2, so the medians stay
+    # in the band from cycle 3 on; cycle 3 itself (0.3) is outside, cycle 4 (0.2) is the first in
     assert s["before"] == 1.0 and s["after"] == pytest.approx(0.2)
-    assert s["convergence_cycle"] == 3 and s["improvement"] == pytest.approx(0.8)
+    assert s["convergence_cycle"] == 4 and s["improvement"] == pytest.approx(0.8)
+    # near zero the absolute 0.01 rad floor decides: after 0.007, band 0.017; cycle 1 (0.05) is out
+    assert series_summary([0.05, 0.012, 0.011, 0.010, 0.009, 0.008, 0.007, 0.006, 0.005])["convergence_cycle"] == 2
     assert series_summary([0.2] * 8)["convergence_cycle"] == 1
     assert series_summary([1.0, 0.5, 0.3, 0.2, 0.2])["convergence_cycle"] is None       # < 6 cycles
     # drifting away at the end: the last window is above the level -> never converged

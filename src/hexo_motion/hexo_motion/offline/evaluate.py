@@ -22,10 +22,14 @@ Definitions (printed with every report):
   out-of-sample error, never the in-sample fit of the update itself.
 * before adaptation = R of the first usable cycle (the offline model's mean trajectory).
 * after adaptation = median R over the last 5 usable cycles.
-* convergence cycle = the first cycle c from which the running median of R over cycles c..c+2
-  stays at or below 1.1 x the after-adaptation level until the end of the walk (1 = already at
-  the final level on the first cycle; "-" = never, or fewer than 6 usable cycles). Step-to-step
-  variability of a real wearer makes single-cycle R noisy, hence the 3-cycle median.
+* convergence cycle = the first cycle whose R is inside the band [0, after + max(10 % of after,
+  0.01 rad)] and from which the running median of R over 3 cycles never leaves the band until
+  the end of the walk (1 = already converged on the first cycle; "-" = never, or fewer than 6
+  usable cycles). Why these choices: step-to-step variability of a real wearer makes single-cycle
+  R noisy (hence the 3-cycle median after the convergence point), and on the exactly repeated
+  cycles of phase-averaged walks R keeps shrinking toward the basis error, where a purely
+  relative band would demand sub-milliradian stability; 0.01 rad (0.6 deg) is a quarter of the
+  smallest after-adaptation RMSE of the paper's Table 3 (0.039 rad).
 * update time = median computation time of one update (ms).
 """
 from __future__ import annotations
@@ -47,14 +51,15 @@ from .segmentation import detect_cycles, leg_cycles, leg_of, read_walk
 AFTER_WINDOW = 5
 CONV_WINDOW = 3
 CONV_TOLERANCE = 0.10
+CONV_ABSOLUTE = 0.01        # rad
 DEFINITIONS = {
     "R": "Eq. 14 RMSE (rad) of the reference in effect during a cycle (weights after all earlier "
          "updates) against the measured cycle, E phase steps",
     "before": "R of the first usable cycle (offline model / initial DMP)",
     "after": f"median R over the last {AFTER_WINDOW} usable cycles",
-    "convergence": (f"first cycle from which the running median of R over {CONV_WINDOW} cycles stays "
-                    f"<= {1 + CONV_TOLERANCE:.1f} x the after-adaptation level to the end of the walk "
-                    f"('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
+    "convergence": (f"first cycle with R <= after + max({CONV_TOLERANCE:.0%} of after, {CONV_ABSOLUTE} rad) "
+                    f"from which the running median of R over {CONV_WINDOW} cycles stays in that band to "
+                    f"the end of the walk ('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
     "update_time": "median computation time of one update (ms)",
 }
 
@@ -70,12 +75,12 @@ def series_summary(r) -> dict:
     after = float(np.median(r[-AFTER_WINDOW:])) if n > 1 else math.nan
     conv = None
     if n > AFTER_WINDOW:
-        level = (1.0 + CONV_TOLERANCE) * after
+        level = after + max(CONV_TOLERANCE * after, CONV_ABSOLUTE)
         smooth = np.array([np.median(r[c:c + CONV_WINDOW]) for c in range(n - CONV_WINDOW + 1)])
         above = np.flatnonzero(smooth > level)
-        conv = 1 if above.size == 0 else int(above[-1]) + 2
-        if conv > smooth.size:
-            conv = None
+        start = 0 if above.size == 0 else int(above[-1]) + 1      # windows from here stay in the band
+        inside = [c for c in range(start, smooth.size) if r[c] <= level]
+        conv = inside[0] + 1 if inside else None
     return {"before": before, "after": after, "convergence_cycle": conv,
             "improvement": (before - after) / before if before > 0 else math.nan, "cycles": int(n)}
 
