@@ -23,6 +23,13 @@ after 2 cycles at the new speed (a step change in cadence is followed within N =
 an EWMA of weight a the residual error after n cycles is (1 - a)^n of the step (a = 0.5: 25 %
 after 2 cycles, 12.5 % after 3). The median is the default because it also ignores a single odd
 cycle; the EWMA reacts to every cycle.
+
+Wiring one leg (what the gait-phase node does per sample)::
+
+    tracker = GaitPhaseTracker(LegEventTracker(
+        "L", ForceEventDetector("L", body_weight=750.0), GyroEventDetector("L")))
+    state, events = tracker.update(t, heel=f_heel, forefoot=f_fore, gyro_rate=w_sagittal)
+    # state.phase, state.rate -> the generator; accepted heel strikes in events -> event topic
 """
 from __future__ import annotations
 
