@@ -52,17 +52,10 @@ GUEST_OUT=/run/hexo-out
 log() { echo "[vcan] $*" >&2; }
 die() { echo "[vcan] ERROR: $*" >&2; exit 1; }
 
-# A fixed pure-Python loop: the ratio guest/host is the VM's Python slowdown (tests scale their
-# waiting times by it; printed, never asserted).
-calibrate() { python - <<'PY'
-import time
-t = time.perf_counter()
-s = 0
-for i in range(300_000):
-    s += i * i % 7
-print(f"{time.perf_counter() - t:.4f}")
-PY
-}
+# A fixed pure-Python loop (vcanutil.calibration_seconds): the guest/host ratio is the VM's Python
+# slowdown, which test/vcan/conftest.py measures in-process and exports as HEXO_VCAN_SLOWDOWN.
+calibrate() { python -c "import sys; sys.path.insert(0, '$REPO/test/vcan'); import vcanutil
+print(f'{vcanutil.calibration_seconds():.4f}')"; }
 
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; elif command -v sudo >/dev/null; then sudo -n "$@"; else
   die "need root to run: $* (install it by hand or run as root)"; fi; }
@@ -223,8 +216,12 @@ host = float(next(l.split("=", 1)[1] for l in (out / "guest.env").read_text().sp
 parts = [f"prepare {t1 - t0:.1f} s", f"VM total {t2 - t1:.1f} s"]
 if "boot" in kv:
     parts.append(f"boot to guest script {kv['boot']:.1f} s (guest clock)")
+if "setup" in kv and "boot" in kv:
+    parts.append(f"guest set-up {kv['setup'] - kv['boot']:.1f} s")
 if "pytest" in kv:
     parts.append(f"pytest session {kv['pytest']:.1f} s (guest clock)")
+if "end" in kv:
+    parts.append(f"VM start+power-off overhead {t2 - t1 - kv['end']:.1f} s")
 if "calibration" in kv:
     parts.append(f"python slowdown x{kv['calibration'] / host:.1f}")
 print("[vcan] timings: " + ", ".join(parts))
@@ -268,12 +265,9 @@ run_guest() {
   # shellcheck disable=SC1091
   source tools/env.sh
   export FASTDDS_BUILTIN_TRANSPORTS=SHM  # /dev/shm is a writable tmpfs in the guest
-  local cal
-  cal=$(calibrate)
-  echo "calibration=$cal" >> "$OUT/timings"
-  export HEXO_VCAN_SLOWDOWN
-  HEXO_VCAN_SLOWDOWN=$(python -c "print(max(1.0, round($cal / $HEXO_HOST_CALIBRATION, 1)))")
-  echo "[vcan-guest] $(uname -r), $CHANNEL up, booted in ${boot} s, python slowdown x$HEXO_VCAN_SLOWDOWN"
+  echo "setup=$(cut -d' ' -f1 /proc/uptime)" >> "$OUT/timings"
+  export HEXO_VCAN_TIMINGS="$OUT/timings"  # conftest appends calibration=<s> (the slowdown)
+  echo "[vcan-guest] $(uname -r), $CHANNEL up, booted in ${boot} s"
   local args=()
   mapfile -d '' args < "$OUT/pytest.args"
   local t0 rc=0
@@ -283,7 +277,8 @@ run_guest() {
   python -m pytest test/vcan $(pytest_args) "${args[@]}" 2>&1 | tee "$OUT/pytest.log"
   rc=${PIPESTATUS[0]}
   set -e
-  echo "pytest=$(python -c "print($(cut -d' ' -f1 /proc/uptime) - $t0)")" >> "$OUT/timings"
+  echo "pytest=$(awk -v t0="$t0" '{print $1 - t0}' /proc/uptime)" >> "$OUT/timings"
+  echo "end=$(cut -d' ' -f1 /proc/uptime)" >> "$OUT/timings"
   echo "$rc" > "$OUT/rc"
   sync
   exit "$rc"

@@ -21,6 +21,25 @@ import vcanutil  # noqa: E402  (the helpers live next to the tests)
 HERE = pathlib.Path(__file__).resolve().parent
 
 
+def pytest_configure(config):
+    """In the VM: measure the Python slowdown once (HEXO_HOST_CALIBRATION comes from the host)
+    and export it as HEXO_VCAN_SLOWDOWN for vcanutil.timeout_scale() and child processes."""
+    host = os.environ.get("HEXO_HOST_CALIBRATION")
+    if not host or "HEXO_VCAN_SLOWDOWN" in os.environ:
+        return
+    here = vcanutil.calibration_seconds()
+    os.environ["HEXO_VCAN_SLOWDOWN"] = f"{max(1.0, here / float(host)):.1f}"
+    if os.environ.get("HEXO_VCAN_TIMINGS"):
+        with open(os.environ["HEXO_VCAN_TIMINGS"], "a") as fh:
+            fh.write(f"calibration={here:.4f}\n")
+
+
+def pytest_report_header(config):
+    if os.environ.get("HEXO_VCAN_SLOWDOWN"):
+        return f"vcan: python slowdown x{os.environ['HEXO_VCAN_SLOWDOWN']} (waits scale by it)"
+    return None
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     for item in items:

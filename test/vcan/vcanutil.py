@@ -61,6 +61,15 @@ def in_vm() -> bool:
     return os.environ.get("HEXO_IN_VM") == "1"
 
 
+def calibration_seconds() -> float:
+    """Time of a fixed pure-Python loop; guest/host ratio = the VM's Python slowdown."""
+    start = time.perf_counter()
+    acc = 0
+    for i in range(300_000):
+        acc += i * i % 7
+    return time.perf_counter() - start
+
+
 def timeout_scale() -> float:
     """Factor to stretch waiting times by: the VM's measured Python slowdown (>= 1, 1 natively).
 
