@@ -155,8 +155,6 @@ def eval_main(argv=None) -> int:
 
 
 def loso_main(argv=None) -> int:
-    from ..core.gait_data import NONAN_FILE  # noqa: F401  (fail early if the core is broken)
-
     parser = argparse.ArgumentParser(prog="hexo-eval loso", description="Leave-one-subject-out on the real gait "
                                      "data: learn from the others, adapt on the held-out subject, for every subject.")
     parser.add_argument("--out", required=True, help="folder for loso.md and loso.json (and grid.md)")

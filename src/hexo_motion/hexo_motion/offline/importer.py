@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 import pathlib
 import shutil
 from dataclasses import dataclass, field
