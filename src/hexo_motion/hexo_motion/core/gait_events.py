@@ -367,6 +367,7 @@ class GyroEventDetector:
         self.strike_rule = strike_rule
         self.validator = validator if validator is not None else StrikeValidator()
         self._amplitudes = deque(maxlen=int(amplitude_history))
+        self._threshold = self.min_swing_rate
         self._buf: deque = deque()
         self._buf_sum = 0.0
         self._window: Optional[int] = None
@@ -389,10 +390,12 @@ class GyroEventDetector:
 
     @property
     def swing_threshold(self) -> float:
-        a = self.amplitude
-        if not math.isfinite(a):
-            return self.min_swing_rate
-        return max(self.min_swing_rate, self.swing_fraction * a)
+        """Rate the smoothed signal must exceed to start a swing (updated after each swing)."""
+        return self._threshold
+
+    def _add_amplitude(self, peak: float) -> None:
+        self._amplitudes.append(peak)
+        self._threshold = max(self.min_swing_rate, self.swing_fraction * self.amplitude)
 
     def _smooth(self, t: float, x: float) -> tuple[float, float]:
         """Causal moving average; returns (delay-corrected time, smoothed value)."""
@@ -466,7 +469,7 @@ class GyroEventDetector:
                     t_hs = self._zc
                 else:
                     t_hs = self._dip[1]
-                self._amplitudes.append(self._peak)
+                self._add_amplitude(self._peak)
                 self._last_strike_t = ts
                 self.state = "stance"
                 self._to_min = (math.inf, math.nan)

@@ -94,18 +94,15 @@ class PhaseEstimator:
         self._cycles: deque = deque(maxlen=int(history))
         self._ewma: Optional[float] = None
         self._count = 0
+        self._period = self.initial_cycle_s
         self.anchor: Optional[float] = None
         self._last_phase = 0.0
         self._last_time = -math.inf
 
     @property
     def cycle_duration(self) -> float:
-        """Current estimate of the cycle duration T (s)."""
-        if self._count == 0:
-            return self.initial_cycle_s
-        if self.estimator == "median":
-            return float(np.median(self._cycles))
-        return float(self._ewma)
+        """Current estimate of the cycle duration T (s); it changes only at valid strikes."""
+        return self._period
 
     @property
     def calibrated(self) -> bool:
@@ -127,6 +124,7 @@ class PhaseEstimator:
         self._ewma = duration if self._ewma is None else (
             (1.0 - self.ewma_alpha) * self._ewma + self.ewma_alpha * duration)
         self._count += 1
+        self._period = float(np.median(self._cycles)) if self.estimator == "median" else float(self._ewma)
 
     def phase_at(self, t: float) -> PhaseState:
         """The phase at time t (t must not go backwards between calls)."""
