@@ -137,3 +137,27 @@ def test_serialize_matches_an_independent_cdr_encoder_byte_for_byte():
         data = serialize(m)
         reference = store.serialize_cdr(store.deserialize_cdr(data, type_name), type_name)
         assert len(data) == len(reference) <= len(serialize_message(m)), type_name
+
+
+def test_raw_serialize_message_bytes_given_to_write_are_trimmed(tmp_path):
+    """write(topic, serialize_message(m), t) -- the importer's way -- still gives a bag rosbags reads."""
+    ros_or_skip()
+    from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from hexo_motion.bag import Rosbag2McapWriter, serialize
+
+    msgs = make_messages(seed=5)
+    bag = tmp_path / "raw"
+    with Rosbag2McapWriter(bag) as w:
+        for topic, type_name, _m, _t, _p in msgs:
+            w.add_topic(topic, type_name)
+        for topic, _ty, m, t, _p in msgs:
+            w.write(topic, serialize_message(m), t)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        got = [(c.topic, raw) for c, _ts, raw in reader.messages(connections=reader.connections)]
+        for (topic, _ty, m, _t, _p), (gtopic, raw) in zip(msgs, got):
+            assert gtopic == topic and len(raw) == len(serialize(m))
+            assert_same(to_plain(m), to_plain(reader.deserialize(raw, _ty)), topic)
+    assert len(got) == len(msgs)

@@ -39,16 +39,15 @@ def _joint_state(i: int):
 
 
 def bench_writer(n: int, out: pathlib.Path) -> None:
-    from rclpy.serialization import serialize_message
-
+    from .cdr import serialize
     from .writer import Rosbag2McapWriter
 
-    data = serialize_message(_joint_state(1))
+    data = serialize(_joint_state(1))
     for compression in ("zstd", "lz4", "none"):
         path = out / f"writer_{compression}"
         t0 = time.perf_counter()
         with Rosbag2McapWriter(path, compression=compression, fsync=False) as w:
-            w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+            w.add_topic("/joint_states", "sensor_msgs/msg/JointState", exact_cdr=True)  # as recorder
             for i in range(n):
                 w.write("/joint_states", data, 1_000_000_000 + i * 2_000_000)
         dt = time.perf_counter() - t0

@@ -89,3 +89,67 @@ def serialize(msg) -> bytes:
     from rclpy.serialization import serialize_message
 
     return trim_serialized(msg, serialize_message(msg))
+
+
+# -- the same walk over serialized bytes (no message objects), for data handed to write() -------
+
+def _bytes_value_end(buf, pos: int, slot_type) -> int:
+    cls = type(slot_type).__name__
+    if cls == "BasicType":
+        size = _PRIMITIVE_SIZE[slot_type.typename]
+        return _align(pos, size) + size
+    if cls in ("UnboundedString", "BoundedString"):
+        pos = _align(pos, 4)
+        (n,) = _U32.unpack_from(buf, pos)
+        return pos + 4 + n
+    if cls == "NamespacedType":
+        return _bytes_struct_end(buf, pos, _message_class(slot_type))
+    if cls == "Array":
+        return _bytes_elements(buf, pos, slot_type.value_type, slot_type.size)
+    if cls in ("UnboundedSequence", "BoundedSequence"):
+        pos = _align(pos, 4)
+        (n,) = _U32.unpack_from(buf, pos)
+        return _bytes_elements(buf, pos + 4, slot_type.value_type, n)
+    raise UnsupportedTypeError(f"CDR size of {cls} is not modelled")
+
+
+def _bytes_elements(buf, pos: int, value_type, n: int) -> int:
+    if type(value_type).__name__ == "BasicType":
+        size = _PRIMITIVE_SIZE[value_type.typename]
+        return _align(pos, size) + n * size if n else pos
+    for _ in range(n):
+        pos = _bytes_value_end(buf, pos, value_type)
+    return pos
+
+
+def _bytes_struct_end(buf, pos: int, msg_class) -> int:
+    for name, slot_type in zip(msg_class.__slots__, msg_class.SLOT_TYPES):
+        if name != "_check_fields":
+            pos = _bytes_value_end(buf, pos, slot_type)
+    return pos
+
+
+def _message_class(namespaced_type):
+    import importlib
+
+    module = importlib.import_module(".".join(namespaced_type.namespaces))
+    return getattr(module, namespaced_type.name)
+
+
+_U32 = __import__("struct").Struct("<I")
+
+
+def trim_payload(data: bytes, msg_class) -> bytes:
+    """Serialized bytes of ``msg_class`` without the uninitialised tail rclpy may leave.
+
+    Only little-endian payloads are walked; more than 3 bytes after the last field (more than
+    any final alignment a DDS payload carries) are cut. Anything unexpected -> ``data`` as is.
+    """
+    if len(data) < 4 or data[1] != 1:
+        return data
+    try:
+        body = memoryview(data)[4:]
+        end = 4 + _bytes_struct_end(body, 0, msg_class)
+    except (UnsupportedTypeError, KeyError, AttributeError, ImportError, __import__("struct").error):
+        return data
+    return bytes(data[:end]) if 4 < end and len(data) - end > 3 else data

@@ -50,6 +50,7 @@ class _Topic:
     offered_qos: list
     type_hash: str
     message_count: int = 0
+    trim_class: object = None  # message class whose payload write() trims (None: trusted bytes)
 
 
 @dataclass
@@ -133,11 +134,14 @@ class Rosbag2McapWriter:
         return {t.name: t.message_count for t in self._topics.values()}
 
     def add_topic(self, name: str, type_name: str, *, offered_qos=(), type_hash: str | None = None,
-                  serialization_format: str = "cdr") -> None:
+                  serialization_format: str = "cdr", exact_cdr: bool = False) -> None:
         """Declare a topic before writing to it.
 
         ``offered_qos``: profile dicts (``qos.qos_dict``), rclpy ``QoSProfile`` objects, or the
         ``offered_qos_profiles`` text. ``type_hash`` defaults to the installed RIHS01 hash.
+        ``exact_cdr=True`` says the bytes given to :meth:`write` come from DDS (the recorder):
+        otherwise, when the type is importable, each payload is walked and a tail left by
+        ``rclpy.serialization.serialize_message`` is cut (a few microseconds per message).
         Re-adding a topic with the same type is a no-op; with another type it is an error.
         """
         type_name = normalize_type_name(type_name)
@@ -155,7 +159,13 @@ class Rosbag2McapWriter:
                 profiles = [p if isinstance(p, dict) else qos_mod.dict_from_rclpy(p) for p in offered_qos]
             if type_hash is None:
                 type_hash = type_description_hash(type_name)
-            topic = _Topic(name, type_name, serialization_format, profiles, type_hash)
+            trim_class = None
+            if not exact_cdr and serialization_format == "cdr":
+                from .reader import message_class
+
+                trim_class = message_class(type_name)
+            topic = _Topic(name, type_name, serialization_format, profiles, type_hash,
+                           trim_class=trim_class)
             self._topics[name] = topic
             self._register(topic)
 
@@ -163,10 +173,9 @@ class Rosbag2McapWriter:
               sequence: int = 0) -> None:
         """Append one serialized (CDR) message; ``log_time_ns`` is rosbag2's recv_timestamp.
 
-        ``data`` must be the exact CDR payload, as a DDS subscription delivers it. Do not pass
-        ``rclpy.serialization.serialize_message`` output directly: it carries a few trailing
-        uninitialised bytes that strict readers (rosbags) reject; use :meth:`write_message` or
-        :func:`hexo_motion.bag.serialize`.
+        ``rclpy.serialization.serialize_message`` output carries a few trailing uninitialised
+        bytes that strict readers (rosbags) reject; unless the topic was added with
+        ``exact_cdr=True`` they are cut here (see :func:`cdr.trim_payload`).
         """
         log_time_ns = int(log_time_ns)
         with self._lock:
@@ -176,6 +185,10 @@ class Rosbag2McapWriter:
                 raise KeyError(f"unknown topic {topic!r}: call add_topic() first")
             if log_time_ns < 0:
                 raise ValueError(f"negative timestamp {log_time_ns} ns on {topic}")
+            if info.trim_class is not None:
+                from .cdr import trim_payload
+
+                data = trim_payload(data, info.trim_class)
             if self._should_split(log_time_ns):
                 self._split()
             entry = self._open.entry
@@ -194,9 +207,16 @@ class Rosbag2McapWriter:
     def write_message(self, topic: str, msg, log_time_ns: int, publish_time_ns: int | None = None,
                       sequence: int = 0) -> None:
         """Serialize an rclpy message with rclpy's CDR (trimmed to its exact length) and append it."""
-        from .cdr import serialize
+        from rclpy.serialization import serialize_message
 
-        self.write(topic, serialize(msg), log_time_ns, publish_time_ns, sequence)
+        # write() trims via the topic's class (cheaper than walking the message object).
+        info = self._topics.get(topic)
+        data = serialize_message(msg)
+        if info is not None and info.trim_class is None:
+            from .cdr import trim_serialized
+
+            data = trim_serialized(msg, data)
+        self.write(topic, data, log_time_ns, publish_time_ns, sequence)
 
     def close(self) -> None:
         """Finish the open file (final metadata record, summary, fsync), then metadata.yaml."""

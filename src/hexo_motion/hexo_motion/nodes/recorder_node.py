@@ -154,7 +154,7 @@ class RecorderNode(Node):
         offers = [bag_qos.dict_from_rclpy(p.qos_profile) for p in publishers]
         hashes = {type_hash_string(p) for p in publishers} - {""}
         try:
-            self.writer.add_topic(topic, type_name, offered_qos=offers,
+            self.writer.add_topic(topic, type_name, offered_qos=offers, exact_cdr=True,
                                   type_hash=hashes.pop() if len(hashes) == 1 else None)
         except Exception as exc:  # e.g. definition not found: say so, keep recording the rest
             self.get_logger().error(f"not recording {topic}: {exc}")
