@@ -8,9 +8,9 @@ alpha = K / (K + K_human) the joint settles at
     q = q_w                             (zero-force mode: alpha = 0, the wearer walks freely)
 
 and the joint torque sensor reads the interaction torque tau = K (r - q) + D (r_dot - q_dot):
-in zero-force mode the torque the reference mismatch WOULD cause if the drive followed it, the
-signal the paper's adaptation minimises. Without a live reference (never received, HOLD-less
-timeout, safe stop, fault, disabled) the drive is passive: tau = 0, q = q_w.
+in zero-force mode the torque the reference mismatch WOULD cause if the drive followed it (the
+human-robot interaction resistance the paper wants small). Without a live reference (never received,
+timed out, safe stop, fault, motors off) the drive is passive: tau = 0, q = q_w.
 
 Safety states (EXO_STATUS.mode value table): INIT -> ZERO_FORCE | ASSIST; a safe-stop command
 (any reason but NONE) -> SAFE_STOP, motors off, latched until `operator_reset()` (the DBC says
