@@ -91,8 +91,12 @@ class StrikeValidator:
 
     Duration bounds are physiological, not fitted: walking strides run from ~0.8 s (fast) to
     ~2.5 s (slow pathological gait); ``min_cycle_s``/``max_cycle_s`` leave margin on both sides.
-    Relative bounds use the median of the last ``history`` valid cycles, which one bad cycle
-    cannot move. A sustained cadence change (``regime_change_cycles`` consecutive out-of-ratio
+    Relative bounds (``short_ratio``, ``missed_ratio``) use the median of the last ``history``
+    valid cycles, which one bad cycle cannot move, and apply only once ``ratio_min_cycles`` valid
+    cycles back it (one long gait-initiation cycle must not make normal ones look spurious).
+    Thresholds: a missed strike doubles the cycle (2x), so 1.6x flags it while leaving room for
+    real stride-to-stride variability (a few %); 0.6x catches a spurious mid-cycle strike (~0.5x).
+    A sustained cadence change (``regime_change_cycles`` consecutive out-of-ratio
     cycles that agree with each other within ``regime_tolerance``) is accepted as a new regime
     rather than rejected forever."""
 
