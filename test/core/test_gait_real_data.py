@@ -18,10 +18,11 @@ from conftest import gait_file
 from hexo_motion.bench import gait_detection as bench
 from hexo_motion.core import gait_data as gd
 
-pytestmark = pytest.mark.realdata
+realdata = pytest.mark.realdata
 
 
 # ----------------------------------------------------------------------------- loaders
+@realdata
 def test_ipol_loaders_match_the_csv_rows():
     raw = gd.load_ipol_raw(gait_file(gd.IPOL_RAW_FILE))
     ann = gd.load_ipol_events(gait_file(gd.IPOL_EVENTS_FILE))
@@ -48,6 +49,7 @@ def test_ipol_loaders_match_the_csv_rows():
     assert bias.shape == (3,) and np.all(np.abs(bias) < 0.05)
 
 
+@realdata
 def test_nonan_loader_and_partial_cycles():
     recs = gd.load_nonan(gait_file(gd.NONAN_FILE))
     assert sorted(recs) == [("gaitprint_healthy_middle", 1, "L"), ("gaitprint_healthy_middle", 1, "R"),
@@ -68,6 +70,7 @@ def test_nonan_loader_and_partial_cycles():
         assert 0.55 < stance < 0.65                                       # README: stance ~60 %
 
 
+@realdata
 def test_phase_averaged_loaders():
     sig = gd.load_gait_signatures(gait_file(gd.GAIT_SIGNATURES_FILE))
     assert len(sig) == (4 + 3) * 6 * 2
@@ -112,6 +115,7 @@ def ipol(gait_data_dir):
     return bench.evaluate_ipol(gait_data_dir)
 
 
+@realdata
 def test_ipol_gyro_heel_strike_timing_and_detection(ipol):
     hs = ipol["heel_strike"]
     assert ipol["trial_sides"]["all"] == 104
@@ -129,6 +133,7 @@ def test_ipol_gyro_heel_strike_timing_and_detection(ipol):
         assert s["detection_rate"] >= 0.70, subject
 
 
+@realdata
 def test_ipol_gyro_toe_off_timing(ipol):
     to = ipol["toe_off"]["all"]
     assert to["mae_ms"] <= 15.0 and to["detection_rate"] >= 0.83
@@ -140,6 +145,7 @@ def nonan(gait_data_dir):
     return bench.evaluate_nonan(gait_data_dir)
 
 
+@realdata
 def test_nonan_force_detector_on_the_contact_load(nonan):
     for name in ("force_known_weight", "force_auto_weight"):
         hs, to = nonan[name]["heel_strike"], nonan[name]["toe_off"]
@@ -151,6 +157,7 @@ def test_nonan_force_detector_on_the_contact_load(nonan):
         assert nonan[name]["cycles_flagged_invalid"] == 4, name
 
 
+@realdata
 def test_nonan_kinematic_detector_on_the_foot_pitch_rate(nonan):
     foot = nonan["gyro_foot_pitch_rate"]
     assert foot["heel_strike"]["detection_rate"] >= 0.99 and foot["heel_strike"]["false_positives"] == 0
@@ -165,6 +172,7 @@ def test_nonan_kinematic_detector_on_the_foot_pitch_rate(nonan):
     assert shank["heel_strike"]["detection_rate"] >= 0.99 and shank["heel_strike"]["mae_ms"] <= 35.0
 
 
+@realdata
 def test_phase_tracking_numbers(gait_data_dir):
     res = bench.evaluate_phase(gait_data_dir)
     assert res["speed_step_1.0s_to_0.8s"]["median3"] == 2
