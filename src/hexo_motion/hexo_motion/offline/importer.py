@@ -496,8 +496,9 @@ def import_files(paths, out_dir=DEFAULT_CACHE, subjects=None, cache: bool = Fals
     """Convert every walk of every file into ``out_dir/<walk name>``; returns the bag folders.
 
     ``cache=True``: a bag that already exists with the same source file (size, mtime), importer
-    version and parameters is reused; a stale one that WE wrote is regenerated. Without ``cache``
-    an existing bag folder is an error (nothing is overwritten silently)."""
+    version and parameters is reused; a stale one that WE wrote, or an unfinished one (only
+    ``<name>_N.mcap`` files, no metadata.yaml: an interrupted import), is regenerated. Without
+    ``cache`` an existing bag folder is an error (nothing is overwritten silently)."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bags, seen = [], set()
@@ -520,10 +521,10 @@ def import_files(paths, out_dir=DEFAULT_CACHE, subjects=None, cache: bool = Fals
                 if progress:
                     progress(n + 1, len(walks), f"{w.name} (cached)")
                 continue
-            if cache and have is not None and have.get("hexo_import_version"):
-                shutil.rmtree(target)           # our own stale cache entry
-            elif cache and not any(target.iterdir()):
-                target.rmdir()
+            unfinished = have is None and all(f.name.startswith(f"{w.name}_") and f.suffix == ".mcap"
+                                              for f in target.iterdir())
+            if cache and ((have is not None and have.get("hexo_import_version")) or unfinished):
+                shutil.rmtree(target)           # our own stale or interrupted cache entry
             else:
                 raise FileExistsError(f"{target} already exists; pass --cache to reuse/refresh imported "
                                       "bags or choose another --out")
