@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     p.add_argument("-l", "--loop", action="store_true", help="repeat until interrupted")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="SECONDS",
-                   help="start this many seconds after the bag's first message")
+                   help="start this many seconds after the first message of the played topics")
     p.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="play only these topics")
     p.add_argument("-e", "--regex", default="", help="play only topics fully matching this regex")
     p.add_argument("-x", "--exclude", default="", help="skip topics fully matching this regex")
