@@ -55,7 +55,7 @@ die() { echo "[vcan] ERROR: $*" >&2; exit 1; }
 # A fixed pure-Python loop (vcanutil.calibration_seconds): the guest/host ratio is the VM's Python
 # slowdown, which test/vcan/conftest.py measures in-process and exports as HEXO_VCAN_SLOWDOWN.
 calibrate() { python -c "import sys; sys.path.insert(0, '$REPO/test/vcan'); import vcanutil
-print(f'{vcanutil.calibration_seconds():.4f}')"; }
+print(f'{min(vcanutil.calibration_seconds() for _ in range(5)):.4f}')"; }
 
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; elif command -v sudo >/dev/null; then sudo -n "$@"; else
   die "need root to run: $* (install it by hand or run as root)"; fi; }
@@ -147,8 +147,10 @@ if skipped == tests:
 PY
 }
 
-pytest_args() {  # the group is test/vcan, plus the caller's pytest options/paths
-  echo "-m vcan -p no:cacheprovider --junitxml=$OUT/junit.xml -o junit_family=xunit2"
+pytest_args() {  # the group is test/vcan (unless the caller names test paths) + pytest options
+  local a common="-m vcan -p no:cacheprovider --junitxml=$OUT/junit.xml -o junit_family=xunit2"
+  for a in "$@"; do [ -e "${a%%::*}" ] && { echo "$common"; return; }; done
+  echo "test/vcan $common"
 }
 # Third-party pytest plugins are not loaded for this group (hypothesis alone costs ~10 s of
 # start-up under TCG); a vcan test that needs one adds `-p <plugin>` here.
@@ -160,7 +162,7 @@ run_native() {
   log "vcan group natively on $CHANNEL"
   local rc=0
   # shellcheck disable=SC2046
-  python -m pytest test/vcan $(pytest_args) "$@" || rc=$?
+  python -m pytest $(pytest_args "$@") "$@" || rc=$?
   [ $rc -eq 0 ] || return $rc
   check_junit "$OUT/junit.xml"
 }
@@ -274,7 +276,7 @@ run_guest() {
   t0=$(cut -d' ' -f1 /proc/uptime)
   set +e
   # shellcheck disable=SC2046
-  python -m pytest test/vcan $(pytest_args) "${args[@]}" 2>&1 | tee "$OUT/pytest.log"
+  python -m pytest $(pytest_args "${args[@]}") "${args[@]}" 2>&1 | tee "$OUT/pytest.log"
   rc=${PIPESTATUS[0]}
   set -e
   echo "pytest=$(awk -v t0="$t0" '{print $1 - t0}' /proc/uptime)" >> "$OUT/timings"
