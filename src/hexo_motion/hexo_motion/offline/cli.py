@@ -182,6 +182,8 @@ def loso_main(argv=None) -> int:
         text = loso.format_loso(result, "L") + "\n\n" + loso.format_loso(result, "R", details=False)
         goal = {leg: loso.goal_summary(result, leg) for leg in ("L", "R")}
         text += "\n\nGoal (converged by the 3rd cycle, after <= paper's worst 0.065/0.089): " + json.dumps(goal)
+        (out / "loso.md").write_text(text + "\n")          # written before the (long) grid
+        (out / "loso.json").write_text(to_json(result) + "\n")
         if a.grid:
             rows = loso.run_grid(walks, [int(x) for x in a.grid_iterations.split(",")],
                                  [float(x) for x in a.grid_scales.split(",")], a.seed, stderr_progress("grid"))
