@@ -26,7 +26,8 @@
 #
 # Environment knobs: HEXO_VCAN_KERNEL_PKG (default linux-image-6.1.0-58-amd64; if the archive has
 # dropped it, the version linux-image-amd64 depends on is used, with a note), HEXO_VCAN_CACHE,
-# HEXO_VCAN_MEMORY (2G), HEXO_VCAN_CPUS (2), HEXO_VCAN_TIMEOUT (s, 1500), HEXO_VCAN_OUT.
+# HEXO_VCAN_MEMORY (2G), HEXO_VCAN_CPUS (2), HEXO_VCAN_TIMEOUT (s, 1500), HEXO_VCAN_OUT (results
+# dir, wiped at start: give each of several parallel runs its own).
 set -euo pipefail
 REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 SELF="$REPO/tools/vcan_vm.sh"
@@ -119,6 +120,16 @@ ensure_kernel() {
   touch "$CACHE/$KVER/.ready"
 }
 
+# Host packages + kernel, serialized between concurrent runs (parallel developers, CI).
+prepare() {
+  mkdir -p "$CACHE"
+  exec 9>"$CACHE/.lock"
+  flock 9
+  ensure_host_packages
+  ensure_kernel
+  flock -u 9
+}
+
 has_native_vcan() {
   ip link show "$CHANNEL" >/dev/null 2>&1 || return 1
   python - "$CHANNEL" <<'PY' >/dev/null 2>&1
@@ -128,7 +139,8 @@ s.bind((sys.argv[1],))
 PY
 }
 
-# Fails when the junit report says the group ran nothing or skipped everything.
+# Fails when the junit report says the group ran nothing, skipped everything, or skipped any test
+# for want of SocketCAN (this script only runs the group where vcan0 works, so that is a bug).
 check_junit() {
   python - "$1" <<'PY'
 import sys, xml.etree.ElementTree as ET
@@ -139,11 +151,15 @@ except (OSError, ET.ParseError) as exc:
 suites = [root] if root.tag == "testsuite" else root.findall("testsuite")
 tests = sum(int(s.get("tests", 0)) for s in suites)
 skipped = sum(int(s.get("skipped", 0)) for s in suites)
+no_can = [c.get("name") for c in root.iter("testcase")
+          for sk in c.findall("skipped") if "no SocketCAN" in (sk.get("message") or "")]
 print(f"[vcan] group summary: {tests} tests, {skipped} skipped", file=sys.stderr)
 if tests == 0:
     sys.exit("[vcan] ERROR: the vcan group ran 0 tests")
 if skipped == tests:
-    sys.exit("[vcan] ERROR: every vcan test was skipped (no usable SocketCAN vcan0?)")
+    sys.exit("[vcan] ERROR: every vcan test was skipped")
+if no_can:
+    sys.exit(f"[vcan] ERROR: {len(no_can)} vcan tests skipped for want of SocketCAN: {no_can[:5]}")
 PY
 }
 
@@ -171,8 +187,7 @@ run_vm() {
   : "${HEXO_VENV:?source tools/env.sh first}"
   local t0 t1 t2
   t0=$(date +%s.%N)
-  ensure_host_packages
-  ensure_kernel
+  prepare
   command -v vng >/dev/null || die "vng (virtme-ng) not on PATH: source tools/env.sh (it is in the venv)"
   t1=$(date +%s.%N)
   rm -rf "$OUT"; mkdir -p "$OUT"
@@ -198,7 +213,9 @@ run_vm() {
     --append "modprobe.blacklist=$BLACKLIST" \
     --exec "bash $SELF --guest $GUEST_OUT" \
     --qemu-opts="-virtfs local,path=/,mount_tag=$ROOT_TAG,security_model=none,readonly=on,multidevs=remap" \
-    < /dev/null || rc=$?
+    < /dev/null 2>&1 | cat || rc=$?
+  # (| cat: qemu re-opens /proc/self/fd/1 for the guest's output; on a regular file that new open
+  #  has its own offset and truncates, garbling `... > log`. Through a pipe it stays in order.)
   t2=$(date +%s.%N)
   if [ -f "$OUT/rc" ]; then
     rc=$(cat "$OUT/rc")
@@ -288,7 +305,7 @@ run_guest() {
 
 case "${1:-}" in
   --guest) shift; CHANNEL=${HEXO_VCAN_CHANNEL:-vcan0}; run_guest "$@" ;;
-  --prepare) ensure_host_packages; ensure_kernel; log "ready: $KROOT/boot/vmlinuz-$KVER" ;;
+  --prepare) prepare; log "ready: $KROOT/boot/vmlinuz-$KVER" ;;
   --has-native-vcan) has_native_vcan ;;
   --native) shift; run_native "$@" ;;
   --auto) shift
