@@ -98,7 +98,8 @@ class Listener:
 
 
 def start(env, log_dir, package, exe, params=None, args=()):
-    return NodeProcess.node(package, exe, log_dir, env, params=params, args=args)
+    """A graph node on the simulator's clock (sim_host always publishes /clock)."""
+    return NodeProcess.node(package, exe, log_dir, env, params={"use_sim_time": True, **(params or {})}, args=args)
 
 
 def sim_host(env, log_dir, subject, seconds, seed=0, channel="hexo_test"):

@@ -53,7 +53,7 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         procs[2].proc.kill()
         procs[2].stop()
         persisted = json.loads(state.read_text())
-        result["persisted_updates"] = persisted["legs"]["left"]["optimizer"]["updates"]
+        result["persisted_updates"] = persisted["legs"]["left"]["updates"]
         result["reports_before_kill"] = reports_before_kill
         procs[2] = start(domain_env, logs, "hexo_motion", "pibb_adapter", adapter_params)
         # Adversarial weights at the end of the walk: the references must still respect the limits.

@@ -25,7 +25,7 @@ def speed_walk(domain_env, tmp_path_factory):
     procs = [start(domain_env, logs, "hexo_motion", "gait_phase")]
     try:
         time.sleep(2.5)
-        sim = sim_host(domain_env, logs, "new_speed_changes", seconds=25.0, seed=2, channel="hexo_speed")
+        sim = sim_host(domain_env, logs, "new_speed_changes", seconds=28.0, seed=2, channel="hexo_speed")
         procs.append(sim)
         assert sim.wait(90) == 0, sim.log_tail()
         time.sleep(0.5)

@@ -15,8 +15,9 @@ Parameters (defaults):
   diagnostics_period (1.0 s)  periodic /diagnostics; changes (stale, bus lost) are published within
                               health_check_period (0.02 s)
   rcvbuf_bytes (4194304), reopen_backoff_initial (0.05 s), reopen_backoff_max (1.0 s)
-  stamp_source ("kernel" = CAN receive timestamp; "ros" = node clock at receive, used automatically
-                with use_sim_time)
+  stamp_source ("" = auto: "kernel" = the CAN frame's receive timestamp, or "ros" = the node clock
+                at receive when use_sim_time is set; a simulator that stamps its frames with
+                simulated time, like demo.sim_host's, keeps "kernel")
   joint_states_topic, imu_topic, shoes_topic, status_topic, reference_topic ("" = from the mapping)
 """
 from __future__ import annotations
@@ -143,13 +144,13 @@ class CanBridgeNode(Node):
         check_period = float(P("health_check_period", 0.02).value)
         rcvbuf = int(P("rcvbuf_bytes", 4 << 20).value)
         b0, bmax = float(P("reopen_backoff_initial", 0.05).value), float(P("reopen_backoff_max", 1.0).value)
-        self.stamp_source = P("stamp_source", "kernel").value
+        self.stamp_source = P("stamp_source", "").value
         for name in ("joint_states_topic", "imu_topic", "shoes_topic", "status_topic", "reference_topic"):
             P(name, "")
+        if not self.stamp_source:   # auto: frame stamps on a real bus, the node clock on sim time
+            self.stamp_source = "ros" if self.get_parameter("use_sim_time").value else "kernel"
         if self.stamp_source not in ("kernel", "ros"):
             raise ValueError(f"parameter stamp_source must be 'kernel' or 'ros', got {self.stamp_source!r}")
-        if self.get_parameter("use_sim_time").value:
-            self.stamp_source = "ros"
 
         self.protocol = Protocol.load(dbc or None, mapping or None)
         log = self.get_logger()

@@ -103,7 +103,11 @@ class SimNode(Node):
 
         protocol = Protocol.load(g["dbc_file"] or None, g["mapping_file"] or None)
         try:
-            self.bus = can.Bus(interface=g["interface"], channel=g["channel"])
+            # On python-can's in-process virtual bus the frames keep the simulator's own timestamps
+            # (the instant each sensor value describes), as kernel timestamps on a real bus would;
+            # without this the virtual bus stamps them at send time, which jitters with CPU load.
+            extra = {"preserve_timestamps": True} if g["interface"] == "virtual" else {}
+            self.bus = can.Bus(interface=g["interface"], channel=g["channel"], **extra)
         except Exception as exc:  # python-can raises several types for a missing interface
             raise OSError(f"cannot open CAN bus interface={g['interface']!r} channel={g['channel']!r}: {exc}") from exc
         self.time_offset = time.time() if g["start_time"] < 0 else float(g["start_time"])

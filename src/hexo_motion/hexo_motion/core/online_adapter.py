@@ -19,9 +19,22 @@ Decisions (the paper is silent):
   wearers, so it explores the directions in which a new wearer is likely to differ, with the right
   relative size for hip and knee; an isotropic Sigma would waste rollouts on shapes no human makes.
   Reward-weighted covariance adaptation ("adapt") then focuses it; the floor keeps it alive.
-* `iterations_per_cycle` PI^BB updates may be run on one measured cycle (default 1, as in the
-  paper). The rollouts are evaluated against the recorded cycle, not executed, so more iterations
-  cost only computation; the convergence benchmark measures the trade-off.
+* `iterations_per_cycle` PI^BB iterations (each K rollouts + one mean/covariance update) are run
+  on each measured cycle. The paper runs one; we default to 10. Why: the rollouts are scored
+  against the RECORDED cycle, not executed, so more iterations cost only computation (~0.4 ms
+  each here), while one eliteness-weighted step of K = 50 samples in a 20-dim weight space moves
+  only a fraction of the exploration radius. Measured on the simulator's new wearers (model from
+  train_1..3, median of 5 seeds, R_before of the left leg per cycle, rad):
+
+      iterations   new_short_light: cycle 1, 2, 3, 4 -> last 5     new_speed_changes: 1, 2, 3 -> last 5
+      1            0.097 0.093 0.083 0.083 -> 0.035                0.030 0.029 0.029 -> 0.038
+      5            0.097 0.063 0.041 0.038 -> 0.023                0.030 0.022 0.021 -> 0.033
+      10           0.097 0.042 0.027 0.028 -> 0.019                0.030 0.019 0.020 -> 0.034
+      20           0.097 0.030 0.021 0.023 -> 0.018                0.030 0.017 0.019 -> 0.027
+
+  10 reaches the step-to-step noise floor by the 3rd cycle; more mostly chases that noise.
+  (exploration_scale 0.25-10 changed these numbers by < 10 %; new_older_unstable's R, 0.06-0.15,
+  is its own irregular steps and no setting lowers it.) `iterations_per_cycle: 1` is the paper's.
 * Converged: the update's relative improvement (R_before - R_after) / R_before was below
   `converged_improvement` for `converged_patience` consecutive updates (the weights already fit the
   wearer's new cycles about as well as one update can make them).
@@ -59,7 +72,7 @@ class CycleRejected(ValueError):
 @dataclass
 class AdapterConfig:
     num_steps: int = 150                    # E phase steps per cycle
-    iterations_per_cycle: int = 1
+    iterations_per_cycle: int = 10
     exploration_scale: float = 1.0
     min_cycle: float = 0.4                  # s
     max_cycle: float = 3.0                  # s
@@ -136,6 +149,7 @@ class LegAdapter:
         cov = cov + self.config.pibb.covariance_floor * np.eye(cov.shape[0])
         self.optimizer = PIBB(mean, cov, self.config.pibb, rng=rng)
         self.cycle_index = 0
+        self._updates = 0
         self.history: list[dict] = []
         self._phi = basis.values(np.arange(self.config.num_steps) / self.config.num_steps)   # (E, N)
 
@@ -145,7 +159,8 @@ class LegAdapter:
 
     @property
     def updates(self) -> int:
-        return self.optimizer.updates
+        """Cycle updates done (each `iterations_per_cycle` PI^BB iterations)."""
+        return self._updates
 
     def trajectories(self, weights: np.ndarray) -> np.ndarray:
         """(..., J, E) joint trajectories of weight vectors (..., J*N) on the E phase steps."""
@@ -171,6 +186,7 @@ class LegAdapter:
             self.optimizer.tell(np.einsum("kje,kje->k", err, err))
         after = self.joint_costs(self.optimizer.mean, desired)
         elapsed = time.perf_counter() - start
+        self._updates += 1
         self.cycle_index = self.cycle_index + 1 if cycle_index is None else cycle_index
         improvement = float((np.sqrt(np.mean(before ** 2)) - np.sqrt(np.mean(after ** 2)))
                             / max(np.sqrt(np.mean(before ** 2)), 1e-12))
@@ -179,7 +195,7 @@ class LegAdapter:
         recent = self.history[-self.config.converged_patience:]
         converged = (len(recent) == self.config.converged_patience
                      and all(h["improvement"] < self.config.converged_improvement for h in recent))
-        return AdaptationResult(self.leg, self.optimizer.updates, self.cycle_index, before, after,
+        return AdaptationResult(self.leg, self._updates, self.cycle_index, before, after,
                                 self.weights, elapsed, converged, self.config.pibb.num_rollouts, E)
 
     def update_on_cycle(self, times, q, t_start: float, t_end: float, cycle_index: int | None = None) -> AdaptationResult:
@@ -194,7 +210,7 @@ class LegAdapter:
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
         return {"leg": self.leg, "joint_names": self.joint_names, "num_basis": self.basis.num_basis,
-                "width": self.basis.width, "cycle_index": self.cycle_index,
+                "width": self.basis.width, "cycle_index": self.cycle_index, "updates": self._updates,
                 "optimizer": self.optimizer.state_dict(include_rng=True), "history": self.history[-50:]}
 
     def load_state_dict(self, state: dict) -> None:
@@ -210,6 +226,7 @@ class LegAdapter:
             raise AdapterStateError(f"optimizer state of leg {self.leg} has {opt.dim} weights, expected {self.optimizer.dim}")
         self.optimizer = opt
         self.cycle_index = int(state.get("cycle_index", 0))
+        self._updates = int(state.get("updates", 0))
         self.history = list(state.get("history", []))
 
 

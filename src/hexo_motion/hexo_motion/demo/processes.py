@@ -36,7 +36,9 @@ def executable(package: str, name: str) -> str:
 
 
 def ros_args(params: dict | None = None, remaps: dict | None = None, name: str | None = None) -> list[str]:
-    """--ros-args -p k:=v ... for a node command line (lists and bools in YAML form)."""
+    """--ros-args -p k:=v ... for a node command line (lists and bools in YAML form); [] if empty."""
+    if not (params or remaps or name):
+        return []
     out = ["--ros-args"]
     if name:
         out += ["-r", f"__node:={name}"]

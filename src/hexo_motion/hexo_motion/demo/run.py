@@ -60,7 +60,7 @@ class Walk:
 
     def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float):
         self.out, self.env, self.bus, self.rate = out, env, bus, rate
-        self.sim_time = rate != 1.0
+        self.sim_time = True     # every node follows the simulator's /clock (see demo.sim_host)
 
     def run(self, name: str, subject: str, seconds: float, seed: int, model: pathlib.Path | None = None,
             adapter_params: dict | None = None) -> pathlib.Path:
@@ -72,7 +72,7 @@ class Walk:
         procs: list[NodeProcess] = []
         try:
             rec_args = ["-o", str(bag), "--topics", *RECORDED] + (["--use-sim-time"] if self.sim_time else [])
-            procs.append(NodeProcess.node("hexo_motion", "recorder", logs, self.env, args=rec_args, params=common))
+            procs.append(NodeProcess.node("hexo_motion", "recorder", logs, self.env, args=rec_args))
             procs.append(NodeProcess.node("hexo_motion", "gait_phase", logs, self.env, params=common))
             if model is not None:
                 procs.append(NodeProcess.node("hexo_motion", "promp_generator", logs, self.env,
@@ -92,8 +92,7 @@ class Walk:
             else:
                 procs.append(NodeProcess.node("hexo_can_bridge", "can_bridge", logs, self.env, params={
                     **common, "interface": "socketcan", "channel": "vcan0"}))
-                rate_args = ["--rate", str(self.rate)] if self.sim_time else []
-                sim = NodeProcess.node("hexo_sim_node", "sim", logs, self.env, args=[*sim_args, *rate_args],
+                sim = NodeProcess.node("hexo_sim_node", "sim", logs, self.env, args=[*sim_args, "--rate", str(self.rate)],
                                        params={"interface": "socketcan", "channel": "vcan0"})
                 procs.append(sim)
             start = time.monotonic()
@@ -203,7 +202,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/demo", help="output folder (bags, plots, report)")
     ap.add_argument("--train-seconds", type=float, default=25.0, help="walk of each training subject (s)")
     ap.add_argument("--test-seconds", type=float, default=20.0, help="walk of each new subject (s)")
-    ap.add_argument("--rate", type=float, default=1.0, help="simulation speed x real time (!= 1: use_sim_time)")
+    ap.add_argument("--rate", type=float, default=1.0,
+                    help="simulated seconds per wall second (all nodes follow the simulator's /clock)")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out).resolve()
@@ -226,16 +226,13 @@ def main(argv=None) -> int:
 
     _say("\n[2/3] Learning the ProMP offline from the training bags")
     from ..core import promp_io
-    from ..offline.learn import learn_from_bags
-    model, report = learn_from_bags([str(b) for b in train_bags], progress=sys.stderr)
+    from ..offline.learn import learn_from_bags, plot_model
+    model, report = learn_from_bags([str(b) for b in train_bags],
+                                    progress=lambda i, n, name: _progress("learning", i, n))
     model_path = out / "model.json"
     promp_io.save(model, model_path)
-    _say(str(report))
-    try:
-        from ..offline.learn import plot_learned
-        plot_learned(model, report, out / "fig7_learned_promp.png")
-    except ImportError:
-        pass
+    _say(report.format())
+    plot_model(model, report.demos, out / "fig7_learned_promp.png", "ProMP learned from the training bags (cf. paper Fig. 7)")
 
     _say("\n[3/3] New subjects walk with the ProMP generator and the PI^BB adapter online")
     rows, results = [], {}
@@ -249,7 +246,7 @@ def main(argv=None) -> int:
                     speed=True)
     table = table3(rows)
     defs = "\n".join(f"- {k}: {v.format(tail=5, tolerance=0.2)}" for k, v in DEFINITIONS.items())
-    text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; rate {args.rate} x real time.\n\n"
+    text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.\n\n"
             f"{table}\n\nDefinitions:\n{defs}\n\nPaper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, "
             f"0.065/0.089, 0.057/0.061 rad; convergence at the 3rd-5th cycle.\n")
     (out / "results.md").write_text(text)

@@ -27,16 +27,18 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mode", default="zero_force", choices=["zero_force", "assist"])
     ap.add_argument("--duration", type=float, default=0.0, help="simulated seconds (0 = until stopped)")
-    ap.add_argument("--rate", type=float, default=1.0, help="x real time; != 1 publishes /clock (use_sim_time)")
+    ap.add_argument("--rate", type=float, default=1.0, help="simulated seconds per wall second (0 = unpaced)")
     ap.add_argument("--channel", default="hexo_demo")
     args, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
     rclpy.init(args=[sys.argv[0], *rest])
-    sim_time = args.rate != 1.0
+    # Always on simulated time: the simulator publishes /clock and stamps every frame with the
+    # instant it describes, so a CPU hiccup delays messages but never distorts their time base
+    # (the graph's nodes run with use_sim_time). The bridge keeps those frame stamps.
     bridge = CanBridgeNode(parameter_overrides=[
         Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
-        Parameter("use_sim_time", value=sim_time)])
+        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel")])
     sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
-                   "mode": args.mode, "duration": args.duration, "real_time": not sim_time,
+                   "mode": args.mode, "duration": args.duration, "real_time": False,
                    "rate": args.rate, "publish_clock": True})
     executor = rclpy.executors.MultiThreadedExecutor(num_threads=2)
     executor.add_node(sim)

@@ -75,7 +75,7 @@ class PibbAdapterNode(Node):
             ("report_topic", "/hexo/adaptation"),
             ("num_rollouts", 50),
             ("num_steps", 150),
-            ("iterations_per_cycle", 1),
+            ("iterations_per_cycle", 10),
             ("exploration_scale", 1.0),
             ("seed", 0),
             ("max_gap", 0.05),

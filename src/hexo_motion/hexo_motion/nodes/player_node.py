@@ -22,6 +22,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.utilities import remove_ros_args
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -162,7 +163,10 @@ class BagPlayer(Node):
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    # `ros2 run`/launch append `--ros-args ...` (remaps, node name, parameters): rclpy takes those,
+    # argparse the rest.
+    full = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(remove_ros_args(["prog", *full])[1:])
     if args.rate <= 0:
         print(f"[bag_player] ERROR: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return EXIT_UNREADABLE
@@ -177,7 +181,7 @@ def main(argv=None) -> int:
         print(f"[bag_player] ERROR: cannot read bag {args.bag}: no readable topic: {why}",
               file=sys.stderr, flush=True)
         return EXIT_UNREADABLE
-    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=[sys.argv[0], *full], signal_handler_options=SignalHandlerOptions.NO)
     player = BagPlayer(reader, args)
     previous = {s: signal.signal(s, lambda *_: player.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK

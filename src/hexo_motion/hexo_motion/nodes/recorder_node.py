@@ -27,6 +27,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.utilities import remove_ros_args
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -222,7 +223,10 @@ def default_bag_name() -> str:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    # `ros2 run`/launch append `--ros-args ...` (remaps, node name, parameters): rclpy takes those,
+    # argparse the rest.
+    full = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(remove_ros_args(["prog", *full])[1:])
     output = args.output or default_bag_name()
     try:
         selector = TopicSelector(args.topics, args.regex, args.exclude, args.exclude_topics,
@@ -233,7 +237,7 @@ def main(argv=None) -> int:
     except (OSError, ValueError, re.error) as exc:
         print(f"[recorder] ERROR: {exc}", file=sys.stderr, flush=True)
         return 1
-    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=[sys.argv[0], *full], signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     signals = []
 
