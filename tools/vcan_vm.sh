@@ -20,9 +20,12 @@
 # .cache/vcan-kernel/<version>/root (virtme-ng finds the modules next to boot/ by walking up to
 # lib/modules/<version>), and depmod'ed once.
 #
-# Results: results/vcan/{junit.xml,pytest.log,rc,timings} (written by the guest via --rwdir: the
-# guest root is read-only). The group fails when it ran 0 tests or skipped all of them, so a
-# missing SocketCAN can never pass CI silently.
+# Results: results/vcan/{junit.xml,pytest.log,rc,timings,artifacts/} (the guest writes them to
+# /run/hexo-out, a --rwdir: the guest root is read-only; /tmp and /dev/shm are tmpfs in there).
+# The group fails when it ran 0 tests, skipped all of them, or skipped any for want of SocketCAN,
+# so a missing vcan0 can never pass CI silently.
+# Inside the VM: HEXO_IN_VM=1, HEXO_VCAN_SLOWDOWN (measured Python slowdown, for waits),
+# HEXO_VCAN_ARTIFACTS (process logs), HOME/ROS_LOG_DIR under /tmp, FASTDDS_BUILTIN_TRANSPORTS=SHM.
 #
 # Environment knobs: HEXO_VCAN_KERNEL_PKG (default linux-image-6.1.0-58-amd64; if the archive has
 # dropped it, the version linux-image-amd64 depends on is used, with a note), HEXO_VCAN_CACHE,
@@ -94,17 +97,16 @@ ensure_kernel() {
   mkdir -p "$CACHE"
   local tmp
   tmp=$(mktemp -d "$CACHE/.fetch.XXXXXX")
-  chmod 755 "$tmp"  # apt's _apt user writes the download here (else a harmless sandbox warning)
-  if ! (cd "$tmp" && apt-get download -qq "$pkg" 2>/dev/null); then
+  if ! (cd "$tmp" && apt-get download -qq -o APT::Sandbox::User=root "$pkg" 2>/dev/null); then
     apt_update_once
-    if ! (cd "$tmp" && apt-get download -qq "$pkg" 2>/dev/null); then
+    if ! (cd "$tmp" && apt-get download -qq -o APT::Sandbox::User=root "$pkg" 2>/dev/null); then
       local current
       current=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}')
       [ -n "$current" ] || { rm -rf "$tmp"; die "cannot download $pkg, and no linux-image-amd64 in apt lists"; }
       log "NOTE: $pkg is no longer in the archive; using $current (set HEXO_VCAN_KERNEL_PKG to pin)"
       pkg=$current; KVER=${pkg#linux-image-}; KROOT="$CACHE/$KVER/root"
       if [ -f "$CACHE/$KVER/.ready" ]; then rm -rf "$tmp"; return 0; fi
-      (cd "$tmp" && apt-get download -qq "$pkg") || { rm -rf "$tmp"; die "apt-get download $pkg failed"; }
+      (cd "$tmp" && apt-get download -qq -o APT::Sandbox::User=root "$pkg") || { rm -rf "$tmp"; die "apt-get download $pkg failed"; }
     fi
   fi
   log "unpacking $(basename "$tmp"/*.deb)"
@@ -304,6 +306,7 @@ run_guest() {
 }
 
 case "${1:-}" in
+  -h|--help) sed -n '2,/^set -euo/p' "$SELF" | sed '$d; s/^# \{0,1\}//' ;;
   --guest) shift; CHANNEL=${HEXO_VCAN_CHANNEL:-vcan0}; run_guest "$@" ;;
   --prepare) prepare; log "ready: $KROOT/boot/vmlinuz-$KVER" ;;
   --has-native-vcan) has_native_vcan ;;
