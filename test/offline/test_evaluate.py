@@ -28,6 +28,12 @@ def test_summary_definitions_by_hand():
     assert series_summary([0.05, 0.012, 0.011, 0.010, 0.009, 0.008, 0.007, 0.006, 0.005])["convergence_cycle"] == 2
     assert series_summary([0.2] * 8)["convergence_cycle"] == 1
     assert series_summary([1.0, 0.5, 0.3, 0.2, 0.2])["convergence_cycle"] is None       # < 6 cycles
+    # real scatter: R jumps to ~0.03 +- 0.012 rad after the first cycle. The walk is converged
+    # at cycle 2; after + max(10 %, 0.01 rad) = 0.038 alone would be left by 3-cycle medians
+    # until cycle 26; the 3 sigma term (sigma_MAD ~ 0.006) widens the band to ~0.047
+    rng = np.random.default_rng(1)
+    noisy = [0.2] + list(np.abs(0.03 + 0.012 * rng.standard_normal(30)))
+    assert series_summary(noisy)["convergence_cycle"] == 2
     # drifting away at the end: the last window is above the level -> never converged
     assert series_summary([1.0, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.5, 0.6])["convergence_cycle"] is None
 

@@ -23,13 +23,17 @@ Definitions (printed with every report):
 * before adaptation = R of the first usable cycle (the offline model's mean trajectory).
 * after adaptation = median R over the last 5 usable cycles.
 * convergence cycle = the first cycle whose R is inside the band [0, after + max(10 % of after,
-  0.01 rad)] and from which the running median of R over 3 cycles never leaves the band until
-  the end of the walk (1 = already converged on the first cycle; "-" = never, or fewer than 6
-  usable cycles). Why these choices: step-to-step variability of a real wearer makes single-cycle
-  R noisy (hence the 3-cycle median after the convergence point), and on the exactly repeated
-  cycles of phase-averaged walks R keeps shrinking toward the basis error, where a purely
-  relative band would demand sub-milliradian stability; 0.01 rad (0.6 deg) is a quarter of the
-  smallest after-adaptation RMSE of the paper's Table 3 (0.039 rad).
+  0.01 rad, 3 sigma)] and from which the running median of R over 3 cycles never leaves the band
+  until the end of the walk (1 = already converged on the first cycle; "-" = never, or fewer
+  than 6 usable cycles); sigma = 1.4826 x the median absolute deviation of R over the second
+  half of the walk (a robust estimate of the wearer's own cycle-to-cycle scatter of R). Why:
+  a real wearer's steps differ, so R after convergence scatters by +-0.01-0.02 rad (NONAN walks)
+  and "within 10 % of the final level" alone would call a converged walk unconverged until its
+  last cycles (measured: 32nd cycle for a walk visibly converged at the 3rd); on the exactly
+  repeated cycles of phase-averaged walks R shrinks toward the basis error, where a purely
+  relative band would demand sub-milliradian stability, hence the 0.01 rad floor (0.6 deg, a
+  quarter of the smallest after-adaptation RMSE of the paper's Table 3). The MAD ignores a rise
+  at the very end (a real divergence still leaves the band and reads "-").
 * update time = median computation time of one update (ms).
 """
 from __future__ import annotations
@@ -57,9 +61,10 @@ DEFINITIONS = {
          "updates) against the measured cycle, E phase steps",
     "before": "R of the first usable cycle (offline model / initial DMP)",
     "after": f"median R over the last {AFTER_WINDOW} usable cycles",
-    "convergence": (f"first cycle with R <= after + max({CONV_TOLERANCE:.0%} of after, {CONV_ABSOLUTE} rad) "
-                    f"from which the running median of R over {CONV_WINDOW} cycles stays in that band to "
-                    f"the end of the walk ('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
+    "convergence": (f"first cycle with R <= after + max({CONV_TOLERANCE:.0%} of after, {CONV_ABSOLUTE} rad, "
+                    f"3 x robust sigma of R over the second half of the walk) from which the running median "
+                    f"of R over {CONV_WINDOW} cycles stays in that band to the end of the walk "
+                    f"('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
     "update_time": "median computation time of one update (ms)",
 }
 
@@ -75,7 +80,9 @@ def series_summary(r) -> dict:
     after = float(np.median(r[-AFTER_WINDOW:])) if n > 1 else math.nan
     conv = None
     if n > AFTER_WINDOW:
-        level = after + max(CONV_TOLERANCE * after, CONV_ABSOLUTE)
+        tail = r[n // 2:]
+        sigma = 1.4826 * float(np.median(np.abs(tail - np.median(tail))))
+        level = after + max(CONV_TOLERANCE * after, CONV_ABSOLUTE, 3.0 * sigma)
         smooth = np.array([np.median(r[c:c + CONV_WINDOW]) for c in range(n - CONV_WINDOW + 1)])
         above = np.flatnonzero(smooth > level)
         start = 0 if above.size == 0 else int(above[-1]) + 1      # windows from here stay in the band
