@@ -74,8 +74,14 @@ def test_every_dbc_frame_round_trips_exactly(can_bus):
     rng = np.random.default_rng(11)
     expected = {}
     for message in db.messages:
+        assert not message.is_multiplexed(), f"{message.name}: multiplexed frames need their own case here"
         values = {}
         for sig in message.signals:
+            if sig.is_float:  # IEEE float signal: any value in range survives bit-exactly as float32/64
+                lo = sig.minimum if sig.minimum is not None else -1e3
+                hi = sig.maximum if sig.maximum is not None else 1e3
+                values[sig.name] = float(np.float32(rng.uniform(lo, hi)))
+                continue
             lo_raw = -(1 << (sig.length - 1)) if sig.is_signed else 0
             hi_raw = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
             # Respect the documented physical range so cantools' range check passes.
@@ -99,7 +105,8 @@ def test_every_dbc_frame_round_trips_exactly(can_bus):
         decoded = message.decode(bytes(msg.data), decode_choices=False, scaling=True)
         for name, value in values.items():
             sig = message.get_signal_by_name(name)
-            assert decoded[name] == pytest.approx(value, abs=abs(sig.scale) * 1e-6), name
+            tol = abs(value) * 1e-6 if sig.is_float else abs(sig.scale) * 1e-6
+            assert decoded[name] == pytest.approx(value, abs=tol), name
         seen.add(msg.arbitration_id)
 
 
