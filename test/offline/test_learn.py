@@ -101,3 +101,41 @@ def test_nonan_subject_bag_fit_matches_the_labelled_cycles(tmp_path):
     diff = model.mean_trajectory(z) - labelled.mean_trajectory(z)
     assert np.max(np.abs(diff)) < 0.03
     assert np.sqrt(np.mean(diff ** 2)) < 0.012      # ~ delay x RMS joint velocity (~3 rad/s)
+
+
+def test_recorded_gait_events_are_the_fallback_without_shoe_forces(tmp_path):
+    """A bag with joint states and /hexo/gait_events only (e.g. recorded from the live graph)."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from hexo_motion.bag import Rosbag2McapWriter
+    from hexo_msgs.msg import GaitEvent
+
+    walk = synthetic_walk(strides=6)
+    T = walk.stride_time_s
+    strikes = sorted([(k * T, "left") for k in range(6)] + [((k + 0.5) * T, "right") for k in range(6)])
+    with Rosbag2McapWriter(tmp_path / "rec", fsync=False) as bag:
+        bag.add_topic(importer.TOPIC_JOINTS, "sensor_msgs/msg/JointState")
+        bag.add_topic(importer.TOPIC_EVENTS, "hexo_msgs/msg/GaitEvent")
+        ev = iter(strikes)
+        nxt = next(ev)
+        for t, q in zip(walk.time_s, walk.positions):
+            ns = int(round(t * 1e9))
+            while nxt is not None and nxt[0] <= t:
+                m = GaitEvent()
+                m.leg, m.type, m.accepted, m.cycle_valid, m.source = nxt[1], GaitEvent.HEEL_STRIKE, True, True, "force"
+                ens = int(round(nxt[0] * 1e9))
+                m.event_time.sec, m.event_time.nanosec = ens // 10**9, ens % 10**9
+                bag.write(importer.TOPIC_EVENTS, serialize_message(m), ns)
+                nxt = next(ev, None)
+            js = JointState(name=list(NAMES), position=[float(x) for x in q])
+            js.header.stamp.sec, js.header.stamp.nanosec = ns // 10**9, ns % 10**9
+            bag.write(importer.TOPIC_JOINTS, serialize_message(js), ns)
+    model, report = learn_from_bags([tmp_path / "rec"])
+    assert report.event_sources == {"recorded": 1}
+    true_l = np.arange(6) * T
+    truth = ProMP.fit(_paired_demos(walk.time_s, walk.positions, true_l, true_l + 0.5 * T), NAMES)
+    assert report.demos.shape[0] == 5
+    # right strikes fall exactly on sample instants; after rounding to ns a sample may switch
+    # cycles, which moves the resampled cycle by ~1e-5 rad
+    np.testing.assert_allclose(model.mean_w, truth.mean_w, atol=1e-4)
