@@ -277,3 +277,25 @@ def drain(sock: socket.socket, idle: float = 0.2) -> list[RawFrame]:
     while (frame := recv_frame(sock, idle)) is not None:
         frames.append(frame)
     return frames
+
+
+def wait_for_frame(sock: socket.socket, predicate: Callable[[RawFrame], bool],
+                   timeout: float) -> RawFrame | None:
+    """The first frame satisfying `predicate` within `timeout` s (others are discarded), or None."""
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        frame = recv_frame(sock, left)
+        if frame is not None and predicate(frame):
+            return frame
+    return None
+
+
+def collect(sock: socket.socket, duration: float) -> list[RawFrame]:
+    """Every frame received during `duration` s (e.g. to measure per-ID rates of a running sim)."""
+    frames = []
+    deadline = time.monotonic() + duration
+    while (left := deadline - time.monotonic()) > 0:
+        frame = recv_frame(sock, left)
+        if frame is not None:
+            frames.append(frame)
+    return frames
