@@ -209,7 +209,7 @@ def test_overflowing_reader_drops_are_counted_exactly(raw_socket):
     assert all(f.drops is None for f in frames)  # queued before any drop: no SO_RXQ_OVFL yet
     assert vcanutil.socket_drops(slow) == n - r
     vcanutil.send_frame(tx, 0x210, b"\xff")
-    late = vcanutil.recv_frame(slow, _wait())
+    late = vcanutil.wait_for_frame(slow, lambda f: f.can_id == 0x210, _wait())
     assert late is not None and late.drops == n - r
     # The interface saw every frame; its counters (`ip -s link`) know nothing of socket drops.
     after = vcanutil.link_stats()
@@ -224,7 +224,7 @@ def test_big_buffer_loses_nothing(raw_socket):
     n = 400
     for i in range(n):
         vcanutil.send_frame(tx, 0x300, i.to_bytes(2, "little"))
-    frames = vcanutil.drain(reader)
+    frames = vcanutil.collect(reader, 0.5 * vcanutil.timeout_scale())
     assert [int.from_bytes(f.data, "little") for f in frames] == list(range(n))
     assert vcanutil.socket_drops(reader) == 0
 
