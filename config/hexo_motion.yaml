@@ -26,7 +26,7 @@ promp_generator:
     rate: 500.0                 # Hz
     blend_phase: 0.1            # fraction of a cycle over which hand-overs are blended
     stale_timeout: 0.1          # s without phase -> hold the last safe reference
-    trust_distance: 3.0         # Mahalanobis radius around the learned weights
+    trust_radius: 5.0           # trust region: Mahalanobis distance <= trust_radius * sqrt(weights per leg)
     # Joint order: left_hip, left_knee, right_hip, right_knee (flexion positive).
     limits.position_min: [-0.5, -0.05, -0.5, -0.05]
     limits.position_max: [1.2, 1.6, 1.2, 1.6]

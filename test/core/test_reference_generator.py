@@ -85,7 +85,7 @@ def test_velocity_is_the_time_derivative_of_position():
 
 
 def _handover_walk(blend_phase):
-    gen = _generator(trust_distance=100.0, blend_phase=blend_phase)    # continuity, not the trust region
+    gen = _generator(trust_radius=100.0, blend_phase=blend_phase)    # continuity, not the trust region
     shifted = gen.mean_weights.reshape(4, N)[:2].reshape(-1) + 0.15       # a big change of the left leg
     events = {300: lambda g: g.set_weights("left", shifted, version=1)}
     # The left phase assumes a 1.1 s cycle but strikes come every 1.0 s: z jumps from ~0.91 to 0.
@@ -160,7 +160,7 @@ def test_stale_phase_holds_the_last_reference_and_resumes_smoothly():
 @given(st.integers(0, 2**32 - 1), st.floats(0.3, 3.0))
 def test_references_never_exceed_limits_even_with_adversarial_weights(seed, period):
     limits = JointLimits(JOINTS, [-0.3, 0.0, -0.3, 0.0], [0.6, 1.2, 0.6, 1.2], [3.0, 6.0, 3.0, 6.0])
-    gen = _generator(limits=limits, trust_distance=1e6)       # let the weights through: limits must hold
+    gen = _generator(limits=limits, trust_radius=1e6)       # let the weights through: limits must hold
     rng = np.random.default_rng(seed)
     events = {k: (lambda g, w=rng.normal(0, 50, 2 * N), leg=("left", "right")[k % 2]: g.set_weights(leg, w))
               for k in range(0, 1500, 97)}

@@ -102,7 +102,9 @@ def start(env, log_dir, package, exe, params=None, args=()):
     return NodeProcess.node(package, exe, log_dir, env, params={"use_sim_time": True, **(params or {})}, args=args)
 
 
-def sim_host(env, log_dir, subject, seconds, seed=0, channel="hexo_test"):
+def sim_host(env, log_dir, subject, seconds, seed=0, channel="hexo_test", rate=0.5):
+    """The simulated exoskeleton + bridge process, at `rate` x real time: half speed leaves the
+    2-core CI machine headroom, so a busy moment delays messages instead of making inputs stale."""
     return NodeProcess.module("hexo_motion.demo.sim_host", log_dir, env, label=f"sim_host_{subject}",
                               args=["--subject", subject, "--seed", str(seed), "--duration", str(seconds),
-                                    "--channel", channel])
+                                    "--channel", channel, "--rate", str(rate)])

@@ -47,7 +47,7 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         procs.append(sim)
         t0 = time.monotonic()
         # Kill the adapter mid-walk (SIGKILL: no chance to save anything at exit) and restart it.
-        while time.monotonic() - t0 < 11.0:
+        while time.monotonic() - t0 < 22.0:         # 11 s of walking at half speed
             time.sleep(0.1)
         reports_before_kill = list(listener.get("/hexo/adaptation"))
         procs[2].proc.kill()
@@ -57,19 +57,21 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         result["reports_before_kill"] = reports_before_kill
         procs[2] = start(domain_env, logs, "hexo_motion", "pibb_adapter", adapter_params)
         # Adversarial weights at the end of the walk: the references must still respect the limits.
-        while time.monotonic() - t0 < 21.0:
+        while time.monotonic() - t0 < 42.0:         # 21 s of walking
             time.sleep(0.1)
         result["adversarial_from"] = time.monotonic()
+        refs_so_far = listener.get("/hexo/reference")
+        result["adversarial_from_sim"] = _t(refs_so_far[-1][1].header.stamp) if refs_so_far else 0.0
         pub = listener.publisher(ProMPWeights, "/hexo/promp_weights")
         rng = np.random.default_rng(0)
         n = 10
-        while sim.alive() and time.monotonic() - t0 < 40.0:
+        while sim.alive() and time.monotonic() - t0 < 80.0:
             for leg in ("left", "right"):
                 msg = ProMPWeights(leg=leg, joint_names=[f"{leg}_hip", f"{leg}_knee"], num_basis=n,
                                    mean=rng.normal(0.0, 3.0, 2 * n).tolist(), version=10_000)
                 pub.publish(msg)
             time.sleep(0.3)
-        sim.wait(30)
+        sim.wait(60)
         time.sleep(0.5)
         result.update({k: listener.get(k) for k in listener.data})
         result["adapter_log"] = procs[2].log_tail(40)
@@ -97,8 +99,7 @@ def test_adaptation_halves_the_error_within_five_cycles_and_stays_there(closed_l
     reports = [m for _, m in closed_loop["/hexo/adaptation"] if m.leg == "left"]
     assert len(reports) >= 8, closed_loop["adapter_log"]
     # Live tracking error of the reference actually sent, cycle by cycle (before the adversarial part).
-    wall_to_ros = _t(closed_loop["/hexo/reference"][-1][1].header.stamp) - closed_loop["/hexo/reference"][-1][0]
-    r = _per_cycle(closed_loop, until=closed_loop["adversarial_from"] + wall_to_ros)
+    r = _per_cycle(closed_loop, until=closed_loop["adversarial_from_sim"])
     total = np.sqrt(np.nanmean(r ** 2, axis=1))
     total = total[~np.isnan(total)]
     assert total.size >= 8

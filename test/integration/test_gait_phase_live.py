@@ -27,7 +27,7 @@ def speed_walk(domain_env, tmp_path_factory):
         time.sleep(2.5)
         sim = sim_host(domain_env, logs, "new_speed_changes", seconds=28.0, seed=2, channel="hexo_speed")
         procs.append(sim)
-        assert sim.wait(90) == 0, sim.log_tail()
+        assert sim.wait(150) == 0, sim.log_tail()
         time.sleep(0.5)
         data = {k: listener.get(k) for k in listener.data}
     finally:

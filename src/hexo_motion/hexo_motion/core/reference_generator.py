@@ -15,7 +15,11 @@ over `blend_phase` of the new cycle:
 s(0) = s'(0) = 0 and s(1) = 1, s'(1) = 0, so position and velocity are continuous at the heel
 strike and at the end of the blend. The same blend is used when a held reference resumes.
 
-Safety (always on): adopted weights are pulled into the trust region; stale or invalid phase input
+Safety (always on): adopted weights are pulled into the trust region (Mahalanobis distance from
+the learned mean <= trust_radius * sqrt(D), D = the leg's weight count: a draw from the learned
+distribution itself lies at about sqrt(D), the simulator's wearers unlike the training set at
+2-3 sqrt(D), runaway or adversarial weights at hundreds; a fixed radius like 3 would forbid
+adapting to anyone new in a 20-dimensional weight space); stale or invalid phase input
 holds the last safe position with zero velocity (status HOLD); joint limits clamp what is emitted
 (status LIMITED). Every intervention is counted in `counters`.
 """
@@ -78,7 +82,7 @@ class ReferenceGenerator:
     mean_weights: np.ndarray                # (J*N,) learned mean, stacked joint by joint
     weight_covariance: np.ndarray           # (J*N, J*N) learned covariance (sigma band, trust region)
     limits: JointLimits
-    trust_distance: float = 3.0             # Mahalanobis radius of the trust region (per leg)
+    trust_radius: float = 5.0               # trust region per leg: Mahalanobis <= trust_radius * sqrt(D)
     blend_phase: float = 0.1
     stale_timeout: float = 0.1              # s without a phase update -> hold
     counters: dict[str, int] = field(default_factory=dict)
@@ -104,7 +108,8 @@ class ReferenceGenerator:
             idx = np.array([i for i, j in enumerate(self.joint_names) if self.joint_legs[j] == leg])
             self.legs[leg] = _LegState(joints=idx, weights=W[idx].copy())
             flat = (idx[:, None] * n + np.arange(n)).reshape(-1)
-            self.trust[leg] = TrustRegion(self.mean_weights[flat], cov[np.ix_(flat, flat)], self.trust_distance)
+            self.trust[leg] = TrustRegion(self.mean_weights[flat], cov[np.ix_(flat, flat)],
+                                          self.trust_radius * np.sqrt(flat.size))
         for key in ("heel_strikes", "weights_adopted", "weights_rejected", "trust_projections",
                     "stale_holds", "limited_samples"):
             self.counters.setdefault(key, 0)

@@ -202,8 +202,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/demo", help="output folder (bags, plots, report)")
     ap.add_argument("--train-seconds", type=float, default=25.0, help="walk of each training subject (s)")
     ap.add_argument("--test-seconds", type=float, default=20.0, help="walk of each new subject (s)")
-    ap.add_argument("--rate", type=float, default=1.0,
-                    help="simulated seconds per wall second (all nodes follow the simulator's /clock)")
+    ap.add_argument("--rate", type=float, default=0.5,
+                    help="simulated seconds per wall second (all nodes follow the simulator's /clock); the "
+                         "default half speed leaves a 2-core machine headroom for the ~10 Python processes")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out).resolve()

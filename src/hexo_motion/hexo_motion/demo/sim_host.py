@@ -39,7 +39,10 @@ def main(argv=None) -> int:
         Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel")])
     sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
                    "mode": args.mode, "duration": args.duration, "real_time": False,
-                   "rate": args.rate, "publish_clock": True})
+                   "rate": args.rate, "publish_clock": True,
+                   # /clock at the generator's 500 Hz, not the 1 kHz tick: every node on sim time
+                   # handles each /clock message, and half of them would only cost CPU.
+                   "clock_rate_hz": 500.0})
     executor = rclpy.executors.MultiThreadedExecutor(num_threads=2)
     executor.add_node(sim)
     executor.add_node(bridge)

@@ -47,7 +47,7 @@ class PrompGeneratorNode(Node):
             ("preview_points", 50),
             ("blend_phase", 0.1),
             ("stale_timeout", 0.1),
-            ("trust_distance", 3.0),
+            ("trust_radius", 5.0),
             ("limits.position_min", [-0.5, -0.05, -0.5, -0.05]),
             ("limits.position_max", [1.2, 1.6, 1.2, 1.6]),
             ("limits.velocity_max", [6.0, 10.0, 6.0, 10.0]),
@@ -59,7 +59,7 @@ class PrompGeneratorNode(Node):
         joints = list(model.joint_names)
         limits = JointLimits(joints, par["limits.position_min"], par["limits.position_max"], par["limits.velocity_max"])
         self.core = ReferenceGenerator(joints, {j: leg_of(j) for j in joints}, model.basis, model.mean_w,
-                                       model.cov_w, limits, trust_distance=par["trust_distance"],
+                                       model.cov_w, limits, trust_radius=par["trust_radius"],
                                        blend_phase=par["blend_phase"], stale_timeout=par["stale_timeout"])
         self.joints = joints
         self.preview_points = int(par["preview_points"])
