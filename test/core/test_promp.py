@@ -211,7 +211,6 @@ def test_conditioning_matches_brute_force_joint_gaussian(model):
 
 def test_conditioning_on_one_joint_moves_the_correlated_other():
     # two joints whose weights are perfectly shifted together in the demonstrations
-    basis = VonMisesBasis(6, default_width(6))
     offsets = np.linspace(-0.2, 0.2, 12)
     z = np.arange(100) / 100
     demos = [np.column_stack([0.3 + o + 0.2 * np.sin(2 * np.pi * z), 0.6 + o + 0.3 * np.cos(2 * np.pi * z)]) for o in offsets]

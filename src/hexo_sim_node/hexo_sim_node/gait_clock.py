@@ -119,7 +119,7 @@ class GaitClock:
 
     def _extend(self, t_until: float) -> None:
         """Generate steps until both legs have two complete strides beyond t_until."""
-        p, rng = self.profile, self._rng
+        rng = self._rng
         while (len(self._strides[LEFT]) < 2 or len(self._strides[RIGHT]) < 2
                or self._strides[LEFT][-2].t_heel_strike <= t_until
                or self._strides[RIGHT][-2].t_heel_strike <= t_until):

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.basis import VonMisesBasis
-from ..core.dmp import RhythmicDMP
 from ..core.pi2 import PI2, PI2Config
 from ..core.pibb import PIBB, PIBBConfig
 from ..core.policies import DMPPolicy, ProMPPolicy, TrackingTask, phase_grid, run_adaptation
