@@ -4,8 +4,7 @@ import pathlib
 
 import pytest
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
-GAIT_DATA = pathlib.Path(os.environ.get("HEXO_GAIT_DATA", REPO.parent / "shared" / "data" / "gait"))
+from hexo_test_data import GAIT_DATA  # noqa: E402  (test/ is on sys.path: this file's folder)
 
 # Never let a test's DDS participant use UDP (multicast discovery would leave the machine).
 os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"
@@ -22,10 +21,3 @@ def gait_data_dir() -> pathlib.Path:
         pytest.skip(f"real gait data not found at {GAIT_DATA} (set HEXO_GAIT_DATA)")
     return GAIT_DATA
 
-
-def gait_file(name: str) -> pathlib.Path:
-    """Path of one real gait data file, skipping the calling test when it is missing."""
-    path = GAIT_DATA / name
-    if not path.is_file():
-        pytest.skip(f"real gait data file {path} not found")
-    return path

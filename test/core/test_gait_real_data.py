@@ -14,7 +14,7 @@ import io
 import numpy as np
 import pytest
 
-from conftest import gait_file
+from hexo_test_data import gait_file
 from hexo_motion.bench import gait_detection as bench
 from hexo_motion.core import gait_data as gd
 

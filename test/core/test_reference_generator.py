@@ -119,6 +119,23 @@ def test_weights_are_adopted_only_at_the_next_heel_strike():
     assert gen.counters["weights_adopted"] == 0
 
 
+def test_weights_arriving_just_after_a_heel_strike_are_adopted_at_once_and_blended():
+    gen = _generator(trust_radius=100.0)
+    _walk(gen, 1.02)                                   # left leg struck at t = 1.0: phase 0.02 now
+    before = gen.reference(1.02)
+    new = gen.mean_weights.reshape(4, N)[:2].reshape(-1) + 0.2
+    gen.set_weights("left", new)
+    gen.set_phase("left", 0.022, 1.0, 1.022)
+    gen.set_phase("right", 0.522, 1.0, 1.022)
+    after = gen.reference(1.022)
+    assert gen.counters["weights_adopted"] == 1
+    # Continuous at the switch (one 2 ms step of walking), then the new weights exactly.
+    assert np.abs(after.position[:2] - before.position[:2]).max() < 0.02
+    gen.set_phase("left", 0.3, 1.0, 1.3)
+    gen.set_phase("right", 0.8, 1.0, 1.3)
+    np.testing.assert_allclose(gen.reference(1.3).position[0], new[:N] @ _manual_phi(0.3), atol=1e-9)
+
+
 def test_invalid_weights_are_rejected_with_a_reason():
     gen = _generator()
     ok, reason, _ = gen.set_weights("left", np.full(2 * N, np.nan))

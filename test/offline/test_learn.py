@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from conftest import gait_file  # noqa: E402
+from hexo_test_data import gait_file  # noqa: E402
 from offline_walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycles import phase_from_times, resample_cycle  # noqa: E402

@@ -1,4 +1,4 @@
-"""hexo-bench: `hexo-bench paper --out DIR [--quick]` and `hexo-bench pibb [--json]`."""
+"""hexo-bench: `hexo-bench paper --out DIR [--quick]`, `hexo-bench pibb [--json]`, `hexo-bench graph [--json]`."""
 from __future__ import annotations
 
 import os
@@ -35,6 +35,11 @@ def _pibb(args) -> int:
     return 0
 
 
+def _graph(args) -> int:
+    from .graph_timing import main as graph_main
+    return graph_main(args)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hexo-bench", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -53,6 +58,11 @@ def main(argv=None) -> int:
     q.add_argument("--steps", type=int, default=150)
     q.add_argument("--rollouts", type=int, default=50)
     q.set_defaults(func=_pibb)
+    g = sub.add_parser("graph", help="live graph: reference jitter at 500 Hz, heel strike -> new weights")
+    g.add_argument("--json", action="store_true", help="print JSON instead of text")
+    g.add_argument("--seconds", type=float, default=10.0, help="length of each measurement (s)")
+    g.add_argument("--rate", type=float, default=1.0, help="closed-loop simulation speed (x real time)")
+    g.set_defaults(func=_graph)
     args = ap.parse_args(argv)
     if getattr(args, "repeats", 1) is not None and getattr(args, "repeats", 1) < 1:
         ap.error("--repeats must be >= 1")

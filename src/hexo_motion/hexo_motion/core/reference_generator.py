@@ -58,7 +58,8 @@ class Reference:
 class _LegState:
     joints: np.ndarray                      # indices of this leg's joints
     weights: np.ndarray                     # (len(joints), N) weights in use
-    pending: np.ndarray | None = None       # adopted at the next heel strike
+    pending: np.ndarray | None = None       # adopted at the next heel strike (or early in this cycle)
+    adopted_this_cycle: bool = False
     pending_version: int = -1
     version: int = 0
     phase: float = 0.0
@@ -84,6 +85,7 @@ class ReferenceGenerator:
     limits: JointLimits
     trust_radius: float = 5.0               # trust region per leg: Mahalanobis <= trust_radius * sqrt(D)
     blend_phase: float = 0.1
+    adopt_window: float = 0.15              # weights arriving before this phase are adopted now
     stale_timeout: float = 0.1              # s without a phase update -> hold
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -122,7 +124,12 @@ class ReferenceGenerator:
         return self.legs[leg].joints.size * self.basis.num_basis
 
     def set_weights(self, leg: str, weights: np.ndarray, version: int = 0) -> tuple[bool, str, float]:
-        """Queue new weights for `leg` (its joints' blocks, stacked); adopted at its next heel strike.
+        """Queue new weights for `leg` (its joints' blocks, stacked).
+
+        They are adopted at the leg's next heel strike, or at once (blended) if they arrive within
+        the first `adopt_window` of a cycle: weights computed from the cycle that ended at this
+        heel strike reach us a few ms after it, and waiting a whole cycle for them would delay
+        every adaptation by one step. Weights never switch later in a cycle (mid-swing).
 
         Returns (accepted, reason, trust distance before projection)."""
         if leg not in self.legs:
@@ -156,13 +163,19 @@ class ReferenceGenerator:
         resumed = state.held
         state.phase, state.rate, state.stamp, state.valid = float(phase), float(rate), stamp, True
         state.seen_valid = True
+        adopt = False
         if heel_strike:
             self.counters["heel_strikes"] += 1
-            if state.pending is not None:
-                state.weights, state.pending = state.pending, None
-                state.version = state.pending_version
-                self.counters["weights_adopted"] += 1
-        if (heel_strike or resumed) and self._last_position is not None:
+            state.adopted_this_cycle = False
+            adopt = state.pending is not None
+        elif state.pending is not None and not state.adopted_this_cycle and state.phase <= self.adopt_window:
+            adopt = True
+        if adopt:
+            state.weights, state.pending = state.pending, None
+            state.version = state.pending_version
+            state.adopted_this_cycle = True
+            self.counters["weights_adopted"] += 1
+        if (heel_strike or resumed or adopt) and self._last_position is not None:
             self._start_blend(state)
         state.held = False
 

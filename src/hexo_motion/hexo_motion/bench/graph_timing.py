@@ -1,0 +1,158 @@
+"""`hexo-bench graph`: timing of the live graph (issue 4 benchmarks), printed, never asserted.
+
+1. Reference period jitter at 500 Hz: the ProMP generator on the wall clock, fed a synthetic
+   400 Hz phase for both legs; the deviation of consecutive reference stamps (generator side) and
+   arrival times (a subscriber in this process) from the 2 ms period, p50/p99.
+2. Heel strike -> new weights live: the closed loop (simulator + bridge, gait phase, generator,
+   adapter) on simulated time; for every accepted heel strike the delay until the adapter's new
+   weights for that leg reach a subscriber (the generator adopts weights that arrive within the
+   first 15 % of a cycle at once), in simulated ms (= wall ms at --rate 1).
+(Recorder throughput: `hexo-bag-bench`.)
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+
+def _quantiles(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"n": 0}
+    return {"n": int(x.size), "p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)),
+            "max": float(x.max())}
+
+
+class _Listener:
+    def __init__(self, topics, context):
+        import rclpy
+        import rclpy.executors
+        from rclpy.qos import qos_profile_sensor_data
+        self.node = rclpy.create_node("hexo_bench_listener", context=context)
+        self.data = {t: [] for t in topics}
+        for topic, (cls, reliable) in topics.items():
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self.data[t].append((time.monotonic(), m)),
+                                          100 if reliable else qos_profile_sensor_data)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.running = False
+        self.thread.join(2)
+        self.node.destroy_node()
+
+
+def _model(path: str) -> None:
+    from ..core import promp_io
+    from ..core.promp import ProMP
+    z = np.arange(100) / 100
+    rng = np.random.default_rng(0)
+    demos = []
+    for _ in range(10):
+        a = 1 + 0.1 * rng.standard_normal()
+        hip, knee = 0.2 + 0.3 * a * np.cos(2 * np.pi * z), 0.5 - 0.45 * a * np.cos(2 * np.pi * (z - 0.1))
+        demos.append(np.column_stack([hip, knee, hip, knee]))
+    promp_io.save(ProMP.fit(demos, ["left_hip", "left_knee", "right_hip", "right_knee"]), path)
+
+
+def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+
+    from hexo_msgs.msg import GaitEvent, GaitPhase, JointReference, ProMPWeights
+
+    from ..demo.processes import NodeProcess, ros_env
+    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200))
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    tmp = tempfile.mkdtemp(prefix="hexo-bench-graph-")
+    model = os.path.join(tmp, "model.json")
+    _model(model)
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    out: dict = {}
+    try:
+        # 1. generator jitter on the wall clock
+        gen = NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={"model_file": model})
+        listener = _Listener({"/hexo/reference": (JointReference, True)}, context)
+        pub = listener.node.create_publisher(GaitPhase, "/hexo/gait_phase", qos_profile_sensor_data)
+        time.sleep(2.0)
+        start = time.monotonic()
+        next_t = start
+        while time.monotonic() - start < seconds:
+            t = time.time()
+            for leg, off in (("left", 0.0), ("right", 0.5)):
+                msg = GaitPhase(leg=leg, phase=(t / 1.1 + off) % 1.0, phase_rate=1 / 1.1, valid=True)
+                msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+                pub.publish(msg)
+            next_t += 0.0025
+            time.sleep(max(0.0, next_t - time.monotonic()))
+        refs = list(listener.data["/hexo/reference"])
+        listener.close()
+        gen.stop()
+        refs = refs[len(refs) // 10:]                      # skip the start-up
+        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in refs])
+        arrivals = np.array([a for a, _ in refs])
+        out["reference_rate_hz"] = float((len(refs) - 1) / (arrivals[-1] - arrivals[0])) if len(refs) > 1 else 0.0
+        out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(stamps) - 0.002) * 1e3)
+        out["reference_arrival_jitter_ms"] = _quantiles(np.abs(np.diff(arrivals) - 0.002) * 1e3)
+
+        # 2. heel strike -> new weights live, closed loop on simulated time
+        listener = _Listener({"/hexo/gait_events": (GaitEvent, True), "/hexo/promp_weights": (ProMPWeights, True)},
+                             context)
+        common = {"use_sim_time": True}
+        procs = [NodeProcess.node("hexo_motion", "gait_phase", tmp, env, params=common),
+                 NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={**common, "model_file": model}),
+                 NodeProcess.node("hexo_motion", "pibb_adapter", tmp, env, params={**common, "model_file": model})]
+        time.sleep(3.0)
+        sim = NodeProcess.module("hexo_motion.demo.sim_host", tmp, env, label="sim_host",
+                                 args=["--subject", "new_short_light", "--duration", str(2 * seconds),
+                                       "--rate", str(rate), "--channel", "hexo_bench"])
+        sim.wait(4 * seconds / rate + 60)
+        time.sleep(0.5)
+        for p in (*procs, sim):
+            p.stop()
+        listener.close()
+
+        def t(s):
+            return s.sec + s.nanosec * 1e-9
+        strikes = [(m.leg, t(m.event_time)) for _, m in listener.data["/hexo/gait_events"]
+                   if m.type == m.HEEL_STRIKE and m.accepted]
+        weights = [(m.leg, t(m.header.stamp)) for _, m in listener.data["/hexo/promp_weights"]]
+        delays = []
+        for leg, ts in strikes:
+            later = [tw for lw, tw in weights if lw == leg and tw >= ts]
+            if later and min(later) - ts < 1.0:
+                delays.append((min(later) - ts) * 1e3)
+        out["heel_strike_to_weights_ms"] = _quantiles(delays)
+        out["closed_loop_rate"] = rate
+    finally:
+        rclpy.shutdown(context=context)
+    return out
+
+
+def main(args) -> int:
+    result = run(seconds=args.seconds, rate=args.rate)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        r, j, a, h = (result["reference_rate_hz"], result["reference_period_jitter_ms"],
+                      result["reference_arrival_jitter_ms"], result["heel_strike_to_weights_ms"])
+        print(f"reference: {r:.0f} Hz received; period jitter (stamps) p50 {j.get('p50', float('nan')):.3f} ms, "
+              f"p99 {j.get('p99', float('nan')):.3f} ms; arrival jitter p50 {a.get('p50', float('nan')):.3f} ms, "
+              f"p99 {a.get('p99', float('nan')):.3f} ms")
+        print(f"heel strike -> new weights at the generator (n={h.get('n')}): p50 {h.get('p50', float('nan')):.1f} ms, "
+              f"p99 {h.get('p99', float('nan')):.1f} ms (simulated time, closed loop at {result['closed_loop_rate']} x)")
+    return 0

@@ -1,0 +1,17 @@
+"""Where the real gait data is, for every test folder (a module with a unique name: test folders
+have no __init__.py, so `from conftest import ...` would pick whichever conftest came first)."""
+import os
+import pathlib
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+GAIT_DATA = pathlib.Path(os.environ.get("HEXO_GAIT_DATA", REPO.parent / "shared" / "data" / "gait"))
+
+
+def gait_file(name: str) -> pathlib.Path:
+    """Path of one real gait data file, skipping the calling test when it is missing."""
+    path = GAIT_DATA / name
+    if not path.is_file():
+        pytest.skip(f"real gait data file {path} not found (set HEXO_GAIT_DATA)")
+    return path
