@@ -40,6 +40,6 @@ pibb_adapter:
     cost_mode: tracking         # tracking (paper Eq. 13-14) | interaction_torque (black box)
     num_rollouts: 50            # K
     num_steps: 150              # E
-    iterations_per_cycle: 10       # PI^BB iterations per heel strike (paper: 1; see core/online_adapter.py)
-    exploration_scale: 1.0
+    iterations_per_cycle: 20       # PI^BB iterations per heel strike (paper: 1; see core/online_adapter.py)
+    exploration_scale: 4.0         # x the leg block of the learned ProMP covariance
     seed: 0

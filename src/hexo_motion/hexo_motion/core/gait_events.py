@@ -692,3 +692,30 @@ def match_events(detected, reference, tolerance_s: float) -> EventMatch:
     mr, md = mr[order], md[order]
     return EventMatch(d[md] - r[mr], mr, md,
                       np.setdiff1d(np.arange(r.size), mr), np.setdiff1d(np.arange(d.size), md))
+
+
+# ----------------------------------------------------------------------------- one construction
+@dataclass(frozen=True)
+class DetectorSettings:
+    """Everything that configures one leg's event detection. The gait-phase node builds it from
+    its ROS parameters and offline segmentation uses the defaults: ONE construction
+    (:func:`leg_event_tracker`), so a bag is segmented exactly as the live graph would."""
+
+    body_weight: Optional[float] = None      # N; None = auto-calibrate from stance peaks
+    on_fraction: float = 0.20
+    off_fraction: float = 0.05
+    refractory_s: float = 0.3
+    min_cycle_s: float = 0.4
+    max_cycle_s: float = 3.0
+    gyro: bool = False                       # add the gyroscope fallback
+    gyro_sign: float = 1.0
+
+
+def leg_event_tracker(leg: str, settings: DetectorSettings = DetectorSettings()) -> LegEventTracker:
+    """Force detector (+ optional gyro fallback) with a shared validator, for one leg."""
+    validator = StrikeValidator(refractory_s=settings.refractory_s, min_cycle_s=settings.min_cycle_s,
+                                max_cycle_s=settings.max_cycle_s)
+    force = ForceEventDetector(leg, body_weight=settings.body_weight, on_fraction=settings.on_fraction,
+                               off_fraction=settings.off_fraction)
+    gyro = GyroEventDetector(leg, sign=settings.gyro_sign) if settings.gyro else None
+    return LegEventTracker(leg, force=force, gyro=gyro, validator=validator)

@@ -20,21 +20,26 @@ Decisions (the paper is silent):
   relative size for hip and knee; an isotropic Sigma would waste rollouts on shapes no human makes.
   Reward-weighted covariance adaptation ("adapt") then focuses it; the floor keeps it alive.
 * `iterations_per_cycle` PI^BB iterations (each K rollouts + one mean/covariance update) are run
-  on each measured cycle. The paper runs one; we default to 10. Why: the rollouts are scored
-  against the RECORDED cycle, not executed, so more iterations cost only computation (~0.4 ms
-  each here), while one eliteness-weighted step of K = 50 samples in a 20-dim weight space moves
-  only a fraction of the exploration radius. Measured on the simulator's new wearers (model from
-  train_1..3, median of 5 seeds, R_before of the left leg per cycle, rad):
+  on each measured cycle, with the exploration covariance scaled by `exploration_scale`. The
+  paper runs one iteration; we default to 20 with scale 4. Why: the rollouts are scored against
+  the RECORDED cycle, not executed, so more iterations cost only computation (~0.2 ms each here),
+  while one eliteness-weighted step of K = 50 samples in a 20-dim weight space moves only a
+  fraction of the exploration radius. Measured, R_before of the left leg per cycle (rad):
 
+  simulator's new wearers (model from train_1..3, median of 5 seeds, scale 1):
       iterations   new_short_light: cycle 1, 2, 3, 4 -> last 5     new_speed_changes: 1, 2, 3 -> last 5
       1            0.097 0.093 0.083 0.083 -> 0.035                0.030 0.029 0.029 -> 0.038
       5            0.097 0.063 0.041 0.038 -> 0.023                0.030 0.022 0.021 -> 0.033
       10           0.097 0.042 0.027 0.028 -> 0.019                0.030 0.019 0.020 -> 0.034
       20           0.097 0.030 0.021 0.023 -> 0.018                0.030 0.017 0.019 -> 0.027
+  (exploration_scale 0.25-10 changed these by < 10 %; new_older_unstable's R, 0.06-0.15, is its
+  own irregular steps and no setting lowers it);
 
-  10 reaches the step-to-step noise floor by the 3rd cycle; more mostly chases that noise.
-  (exploration_scale 0.25-10 changed these numbers by < 10 %; new_older_unstable's R, 0.06-0.15,
-  is its own irregular steps and no setting lowers it.) `iterations_per_cycle: 1` is the paper's.
+  real gait, leave-one-subject-out over 10 held-out units (NONAN adults, gait-signature able-bodied
+  and stroke subjects, FDA boys; `hexo-eval loso --grid`), units converged by the 3rd cycle
+  (left/right leg, of 10):  1x1 0/0,  5x1 1/0,  10x1 3/1,  10x4 1/2,  20x1 8/6,  20x4 10/10,
+  50x4 10/10. Every setting reached the paper's after-adaptation RMSE; 20 x 4 is the cheapest
+  that converges by the 3rd cycle everywhere. `iterations_per_cycle: 1` is the paper's setting.
 * Converged: the update's relative improvement (R_before - R_after) / R_before was below
   `converged_improvement` for `converged_patience` consecutive updates (the weights already fit the
   wearer's new cycles about as well as one update can make them).
@@ -72,8 +77,8 @@ class CycleRejected(ValueError):
 @dataclass
 class AdapterConfig:
     num_steps: int = 150                    # E phase steps per cycle
-    iterations_per_cycle: int = 10
-    exploration_scale: float = 1.0
+    iterations_per_cycle: int = 20
+    exploration_scale: float = 4.0
     min_cycle: float = 0.4                  # s
     max_cycle: float = 3.0                  # s
     max_gap: float = 0.05                   # s between consecutive samples

@@ -21,8 +21,7 @@ from sensor_msgs.msg import Imu
 from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
-from ..core.gait_events import (HEEL_STRIKE, ForceEventDetector, GyroEventDetector, LegEventTracker,
-                                StrikeValidator)
+from ..core.gait_events import HEEL_STRIKE, DetectorSettings, leg_event_tracker
 from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator
 from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp
 
@@ -51,20 +50,19 @@ class GaitPhaseNode(Node):
             ("stale_timeout", 0.1),
         ])
         par = {x.name: x.value for x in p}
-        weight = par["body_weight"] if par["body_weight"] > 0 else None
         self.trackers: dict[str, GaitPhaseTracker] = {}
         self.gyro_axis = int(par["gyro_axis"])
         if self.gyro_axis not in (0, 1, 2):
             raise ValueError(f"gyro_axis must be 0, 1 or 2, got {self.gyro_axis}")
         for leg, core_leg in CORE_LEG.items():
-            validator = StrikeValidator(refractory_s=par["refractory"], min_cycle_s=par["min_cycle"],
-                                        max_cycle_s=par["max_cycle"])
-            force = ForceEventDetector(core_leg, body_weight=weight, on_fraction=par["on_fraction"],
-                                       off_fraction=par["off_fraction"])
-            gyro = GyroEventDetector(core_leg, sign=par["gyro_sign"]) if par[f"{leg}_gyro_topic"] else None
-            events = LegEventTracker(core_leg, force=force, gyro=gyro, validator=validator)
-            self.trackers[leg] = GaitPhaseTracker(events, PhaseEstimator(core_leg, initial_cycle_s=par["initial_cycle"]))
-            if gyro is not None:
+            settings = DetectorSettings(
+                body_weight=par["body_weight"] if par["body_weight"] > 0 else None,
+                on_fraction=par["on_fraction"], off_fraction=par["off_fraction"], refractory_s=par["refractory"],
+                min_cycle_s=par["min_cycle"], max_cycle_s=par["max_cycle"],
+                gyro=bool(par[f"{leg}_gyro_topic"]), gyro_sign=par["gyro_sign"])
+            self.trackers[leg] = GaitPhaseTracker(leg_event_tracker(core_leg, settings),
+                                                  PhaseEstimator(core_leg, initial_cycle_s=par["initial_cycle"]))
+            if settings.gyro:
                 self.create_subscription(Imu, par[f"{leg}_gyro_topic"],
                                          lambda m, leg=leg: self.on_gyro(leg, m), qos_profile_sensor_data)
         self.stale_timeout = float(par["stale_timeout"])

@@ -212,6 +212,11 @@ def main(argv=None) -> int:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+        # Reliable subscribers must get the last messages too: destroying the publishers right
+        # after the final publish() can drop what DDS has not delivered yet.
+        from rclpy.duration import Duration
+        for pub in player.publishers_by_topic.values():
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         player.destroy_node()
         rclpy.try_shutdown()
     return code

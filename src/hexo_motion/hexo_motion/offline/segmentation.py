@@ -3,8 +3,9 @@
 * Heel strikes: :class:`~hexo_motion.core.gait_events.LegEventTracker` with a
   :class:`~hexo_motion.core.gait_events.ForceEventDetector` per leg, fed with the sensing-shoe
   forces of /hexo/shoe_forces sample by sample (each foot at its own ``<foot>_stamp``; a message
-  whose stamp for a foot did not advance is not a new sample of that foot), with the gait-phase
-  node's default parameters (thresholds relative to an auto-calibrated weight). Without shoe
+  whose stamp for a foot did not advance is not a new sample of that foot), built by
+  core.gait_events.leg_event_tracker with the gait-phase node's default settings (thresholds
+  relative to an auto-calibrated weight). Without shoe
   forces, the accepted heel strikes recorded on /hexo/gait_events are used instead.
 * A cycle runs from one accepted heel strike to the next; it is usable when the detector marked
   it ``cycle_valid`` AND it passes :func:`~hexo_motion.core.online_adapter.validate_cycle` (the
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.cycles import phase_from_times, resample_cycle
-from ..core.gait_events import ForceEventDetector, LegEventTracker
+from ..core.gait_events import DetectorSettings, leg_event_tracker
 from ..core.online_adapter import AdapterConfig, CycleRejected, validate_cycle
 from .importer import JOINT_NAMES, LEG_NAME, LEGS, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_SHOES, read_custom_data
 
@@ -138,14 +139,14 @@ class CycleSpan:
     reason: str = ""
 
 
-def detect_cycles(walk: BagWalk, detector_params: dict | None = None) -> tuple[dict, str]:
+def detect_cycles(walk: BagWalk, settings: DetectorSettings = DetectorSettings()) -> tuple[dict, str]:
     """Per leg the cycles between accepted heel strikes, and the event source ('force'/'recorded')."""
     spans = {leg: [] for leg in LEGS}
     if walk.shoe:
         source = "force"
         for leg in LEGS:
             ts, heel, fore = walk.shoe[leg]
-            tracker = LegEventTracker(leg, force=ForceEventDetector(leg, **(detector_params or {})))
+            tracker = leg_event_tracker(leg, settings)      # the gait-phase node's construction
             first_t = ts[0] if ts.size else math.nan
             prev = None
             for i in range(ts.size):
