@@ -43,13 +43,17 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
     result = {"logs": logs, "state": state}
     try:
         time.sleep(3.0)
-        sim = sim_host(domain_env, logs, "new_short_light", seconds=26.0, seed=5, channel="hexo_closed_loop")
+        sim = sim_host(domain_env, logs, "new_short_light", seconds=32.0, seed=5, channel="hexo_closed_loop")
         procs.append(sim)
         t0 = time.monotonic()
-        # Kill the adapter mid-walk (SIGKILL: no chance to save anything at exit) and restart it.
-        while time.monotonic() - t0 < 22.0:         # 11 s of walking at half speed
+        # Kill the adapter mid-walk (SIGKILL: no chance to save anything at exit) and restart it,
+        # after the adaptation phase that the first test measures (a process start on 2 cores
+        # briefly starves the others, which is not what that test is about).
+        while time.monotonic() - t0 < 30.0:         # 15 s of walking at half speed
             time.sleep(0.1)
         reports_before_kill = list(listener.get("/hexo/adaptation"))
+        refs_so_far = listener.get("/hexo/reference")
+        result["kill_sim"] = _t(refs_so_far[-1][1].header.stamp) if refs_so_far else 0.0
         procs[2].proc.kill()
         procs[2].stop()
         persisted = json.loads(state.read_text())
@@ -57,7 +61,7 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         result["reports_before_kill"] = reports_before_kill
         procs[2] = start(domain_env, logs, "hexo_motion", "pibb_adapter", adapter_params)
         # Adversarial weights at the end of the walk: the references must still respect the limits.
-        while time.monotonic() - t0 < 42.0:         # 21 s of walking
+        while time.monotonic() - t0 < 48.0:         # 24 s of walking
             time.sleep(0.1)
         result["adversarial_from"] = time.monotonic()
         refs_so_far = listener.get("/hexo/reference")
@@ -98,13 +102,20 @@ def _per_cycle(result, until):
 def test_adaptation_halves_the_error_within_five_cycles_and_stays_there(closed_loop):
     reports = [m for _, m in closed_loop["/hexo/adaptation"] if m.leg == "left"]
     assert len(reports) >= 8, closed_loop["adapter_log"]
-    # Live tracking error of the reference actually sent, cycle by cycle (before the adversarial part).
-    r = _per_cycle(closed_loop, until=closed_loop["adversarial_from_sim"])
-    total = np.sqrt(np.nanmean(r ** 2, axis=1))
-    total = total[~np.isnan(total)]
+    # Cycle 1 is walked before any reference exists: its R is the offline model's error on it (the
+    # adapter's first report). Later cycles: the reference actually sent vs the encoder.
+    first = reports[0].total_cost_before
+    r = _per_cycle(closed_loop, until=closed_loop["kill_sim"])
+    live = np.sqrt(np.nanmean(r ** 2, axis=1))
+    live = live[~np.isnan(live)]
+    total = np.concatenate([[first], live])
     assert total.size >= 8
     assert total[5] <= 0.5 * total[0], f"per-cycle R {np.round(total, 3)}"
     assert np.all(total[5:] <= 0.5 * total[0]), f"per-cycle R {np.round(total, 3)}"
+    # The adapter's own view agrees: the weights in use predict every later cycle far better.
+    before_kill = [m for _, m in closed_loop["reports_before_kill"] if m.leg == "left"]
+    later = [m.total_cost_before for m in before_kill[5:]]
+    assert later and max(later) <= 0.5 * first, f"adapter R_before {np.round([m.total_cost_before for m in reports], 3)}"
 
 
 def test_killed_adapter_resumes_from_its_persisted_state(closed_loop):

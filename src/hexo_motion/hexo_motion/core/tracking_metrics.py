@@ -6,7 +6,7 @@ Per gait cycle c (heel strike to heel strike of one leg) and joint j:
 
 with the reference interpolated to the measurement times. From the series R_1, R_2, ...:
 
-* before adaptation  = R_1 (the first complete cycle, driven by the offline model);
+* before adaptation  = R_1 (the first complete cycle, against the offline model);
 * after adaptation   = median of the last `tail` cycles (robust to the step-to-step
                        variability the paper mentions: "the error must fluctuate");
 * convergence cycle  = the first cycle c from which every later R stays at most
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 DEFINITIONS = {
-    "before": "R (Eq. 14) of the first complete gait cycle, reference vs measured joint angle",
+    "before": "R (Eq. 14) of the offline model on the first complete gait cycle (walked before any update)",
     "after": "median R of the last {tail} cycles",
     "convergence": "first cycle (1-based) from which every later cycle's R stays <= (1 + {tolerance:g}) x 'after'",
 }

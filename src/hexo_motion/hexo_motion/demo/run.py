@@ -117,38 +117,50 @@ def _series(bag: pathlib.Path):
     """Arrays the report needs from a test walk's bag."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
-    ref_t, ref_q, js_t, js_q, strikes, updates, gt_t, gt_rate = [], [], [], [], [], [], [], []
-    for topic, msg, _t in ((m.topic, reader.deserialize(m), m.log_time) for m in reader.messages(
-            ["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation", "/hexo/gait_phase"])):
-        if topic == "/hexo/reference":
+    ref_t, ref_q, js_t, js_q, strikes, updates, first_before, gt_t, gt_rate = [], [], [], [], [], [], [], [], []
+
+    def sec(stamp):
+        return stamp.sec + stamp.nanosec * 1e-9
+    for m in reader.messages(["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation",
+                              "/hexo/gait_phase"]):
+        msg = reader.deserialize(m)
+        if m.topic == "/hexo/reference":
             names = list(msg.joint_names)
-            ref_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            ref_t.append(sec(msg.header.stamp))
             ref_q.append([msg.position[names.index(j)] for j in LEFT])
-        elif topic == "/hexo/joint_states":
+        elif m.topic == "/hexo/joint_states":
             names = list(msg.name)
-            js_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            js_t.append(sec(msg.header.stamp))
             js_q.append([msg.position[names.index(j)] for j in LEFT])
-        elif topic == "/hexo/gait_events":
+        elif m.topic == "/hexo/gait_events":
             if msg.leg == "left" and msg.type == msg.HEEL_STRIKE and msg.accepted:
-                strikes.append(msg.event_time.sec + msg.event_time.nanosec * 1e-9)
-        elif topic == "/hexo/adaptation":
+                strikes.append(sec(msg.event_time))
+        elif m.topic == "/hexo/adaptation":
             updates.append(msg.update_time)
-        elif topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
-            gt_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            if msg.leg == "left" and not first_before:
+                first_before.append([msg.cost_before[list(msg.joint_names).index(j)] for j in LEFT])
+        elif m.topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
+            gt_t.append(sec(msg.header.stamp))
             gt_rate.append(msg.phase_rate)
     return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, js_t=js_t, js_q=js_q,
-                                                        strikes=strikes, updates=updates, phase_t=gt_t,
-                                                        phase_rate=gt_rate).items()}
+                                                        strikes=strikes, updates=updates, first_before=first_before,
+                                                        phase_t=gt_t, phase_rate=gt_rate).items()}
 
 
 def analyse(bag: pathlib.Path) -> dict:
+    """Table-3 numbers of one adapted walk (left leg, as the paper shows).
+
+    Cycle 1 is the wearer's first complete cycle, walked before any reference existed: its R is
+    the offline model's error on it (the adapter's first report, `cost_before`), the paper's
+    "first step before learning". Every later cycle's R is the reference actually sent vs the
+    encoder, cycle by cycle."""
     s = _series(bag)
-    if s["ref_t"].size < 10 or s["strikes"].size < 3:
+    if s["ref_t"].size < 10 or s["strikes"].size < 3 or s["first_before"].size == 0:
         raise RuntimeError(f"{bag}: too little data to evaluate ({s['ref_t'].size} references, "
-                           f"{s['strikes'].size} left heel strikes)")
-    # Cycles fully driven by the reference: from the first strike after the reference started.
+                           f"{s['strikes'].size} left heel strikes, {s['updates'].size} adaptation reports)")
     strikes = s["strikes"][s["strikes"] >= s["ref_t"][0]]
-    r = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    live = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    r = np.vstack([s["first_before"][:1], live])
     summary = summarize(r)
     return {"per_cycle_rmse": r.tolist(), "before": summary.before.tolist(), "after": summary.after.tolist(),
             "convergence": summary.convergence.tolist(), "cycles": summary.cycles,
