@@ -5,7 +5,8 @@ _hexo_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export HEXO_ROOT="$_hexo_root"
 export HEXO_VENV="${HEXO_VENV:-$_hexo_root/.venv}"
 export HEXO_INSTALL="${HEXO_INSTALL:-$_hexo_root/install}"
-_pyver=$("$HEXO_VENV/bin/python" -c 'import sys;print(f"python{sys.version_info[0]}.{sys.version_info[1]}")')
+# The venv's pythonX.Y folder name, without starting Python (costs seconds inside the test VM).
+_pyver=$(basename "$(ls -d "$HEXO_VENV"/lib/python3.* 2>/dev/null | head -n1)")
 export VIRTUAL_ENV="$HEXO_VENV"
 export PATH="$HEXO_INSTALL/bin:$HEXO_VENV/bin:$PATH"
 # Every node is also a console script: put the ament executable folders (lib/<pkg>) on PATH too.

@@ -7,6 +7,8 @@
    speed several times) walk while the ProMP generator and the PI^BB adapter run online; every
    walk is recorded (bags/test_*), and a Table-3-like report is computed from the recordings:
    RMSE hip/knee before and after adaptation, convergence cycle, update time.
+4. The black-box case: the first new subject walks again with the adapter's interaction-torque
+   cost (one executed perturbed rollout per cycle), reported as RMS interaction torque per cycle.
 
 Every node is a real process talking over DDS (shared memory only, a domain of this run); the
 simulated exoskeleton speaks CAN to the bridge: SocketCAN vcan0 when the kernel has one, else
@@ -117,7 +119,7 @@ def _series(bag: pathlib.Path):
     """Arrays the report needs from a test walk's bag."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
-    ref_t, ref_q, js_t, js_q, strikes, updates, first_before, gt_t, gt_rate = [], [], [], [], [], [], [], [], []
+    ref_t, ref_q, js_t, js_q, js_e, strikes, updates, first_before, gt_t, gt_rate = ([] for _ in range(10))
 
     def sec(stamp):
         return stamp.sec + stamp.nanosec * 1e-9
@@ -132,6 +134,7 @@ def _series(bag: pathlib.Path):
             names = list(msg.name)
             js_t.append(sec(msg.header.stamp))
             js_q.append([msg.position[names.index(j)] for j in LEFT])
+            js_e.append([msg.effort[names.index(j)] if len(msg.effort) == len(names) else np.nan for j in LEFT])
         elif m.topic == "/hexo/gait_events":
             if msg.leg == "left" and msg.type == msg.HEEL_STRIKE and msg.accepted:
                 strikes.append(sec(msg.event_time))
@@ -142,7 +145,7 @@ def _series(bag: pathlib.Path):
         elif m.topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
             gt_t.append(sec(msg.header.stamp))
             gt_rate.append(msg.phase_rate)
-    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, js_t=js_t, js_q=js_q,
+    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, js_t=js_t, js_q=js_q, js_e=js_e,
                                                         strikes=strikes, updates=updates, first_before=first_before,
                                                         phase_t=gt_t, phase_rate=gt_rate).items()}
 
@@ -166,6 +169,24 @@ def analyse(bag: pathlib.Path) -> dict:
             "convergence": summary.convergence.tolist(), "cycles": summary.cycles,
             "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
             "updates": int(s["updates"].size), "series": s, "strikes": strikes}
+
+
+def analyse_torque(bag: pathlib.Path) -> dict:
+    """Black-box walk: RMS interaction torque (left hip/knee, Nm) and tracking R per cycle."""
+    s = _series(bag)
+    strikes = s["strikes"][s["strikes"] >= (s["ref_t"][0] if s["ref_t"].size else np.inf)]
+    if strikes.size < 6:
+        raise RuntimeError(f"{bag}: only {strikes.size} left heel strikes with a reference")
+    torque = np.full((strikes.size - 1, 2), np.nan)
+    for c, (a, b) in enumerate(zip(strikes[:-1], strikes[1:])):
+        sel = (s["js_t"] >= a) & (s["js_t"] < b)
+        if sel.sum() > 2:
+            torque[c] = np.sqrt(np.nanmean(s["js_e"][sel] ** 2, axis=0))
+    r = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    k = 4
+    return {"cycles": int(torque.shape[0]), "torque_first": np.nanmean(torque[:k], axis=0).tolist(),
+            "torque_last": np.nanmean(torque[-k:], axis=0).tolist(), "rmse_first": np.nanmean(r[:k], axis=0).tolist(),
+            "rmse_last": np.nanmean(r[-k:], axis=0).tolist(), "per_cycle_torque": torque.tolist()}
 
 
 def table3(rows: list[tuple[str, str, dict]]) -> str:
@@ -217,6 +238,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=0.5,
                     help="simulated seconds per wall second (all nodes follow the simulator's /clock); the "
                          "default half speed leaves a 2-core machine headroom for the ~10 Python processes")
+    ap.add_argument("--torque-seconds", type=float, default=40.0,
+                    help="walk of the black-box (interaction-torque cost) demonstration; 0 skips it")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out).resolve()
@@ -262,6 +285,22 @@ def main(argv=None) -> int:
     text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.\n\n"
             f"{table}\n\nDefinitions:\n{defs}\n\nPaper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, "
             f"0.065/0.089, 0.057/0.061 rad; convergence at the 3rd-5th cycle.\n")
+    if args.torque_seconds > 0:
+        _say("\n[+] The black-box case: PI^BB on the measured interaction torque, one executed rollout per cycle")
+        subj = TEST_SUBJECTS[0][0]
+        bag = walk.run(f"torque_{subj}", subj, args.torque_seconds, args.seed + 20, model=model_path,
+                       adapter_params={"cost_mode": "interaction_torque"})
+        t = analyse_torque(bag)
+        results["interaction_torque_" + subj] = t
+        text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}, {t['cycles']} cycles\n\n"
+                 f"| | first 4 cycles | last 4 cycles |\n|---|---|---|\n"
+                 f"| RMS interaction torque hip/knee (Nm) | {t['torque_first'][0]:.2f}/{t['torque_first'][1]:.2f} | "
+                 f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
+                 f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
+                 f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
+                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12 "
+                 "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
+                 "against the recorded cycle.\n")
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     _say("\n" + text)
