@@ -119,7 +119,7 @@ def _series(bag: pathlib.Path):
     """Arrays the report needs from a test walk's bag."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
-    ref_t, ref_q, js_t, js_q, js_e, strikes, updates, first_before, gt_t, gt_rate = ([] for _ in range(10))
+    ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, gt_t, gt_rate = ([] for _ in range(11))
 
     def sec(stamp):
         return stamp.sec + stamp.nanosec * 1e-9
@@ -130,6 +130,7 @@ def _series(bag: pathlib.Path):
             names = list(msg.joint_names)
             ref_t.append(sec(msg.header.stamp))
             ref_q.append([msg.position[names.index(j)] for j in LEFT])
+            ref_hold.append(msg.status == msg.HOLD)
         elif m.topic == "/hexo/joint_states":
             names = list(msg.name)
             js_t.append(sec(msg.header.stamp))
@@ -145,7 +146,8 @@ def _series(bag: pathlib.Path):
         elif m.topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
             gt_t.append(sec(msg.header.stamp))
             gt_rate.append(msg.phase_rate)
-    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, js_t=js_t, js_q=js_q, js_e=js_e,
+    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, ref_hold=ref_hold,
+                                                        js_t=js_t, js_q=js_q, js_e=js_e,
                                                         strikes=strikes, updates=updates, first_before=first_before,
                                                         phase_t=gt_t, phase_rate=gt_rate).items()}
 
@@ -162,13 +164,20 @@ def analyse(bag: pathlib.Path) -> dict:
         raise RuntimeError(f"{bag}: too little data to evaluate ({s['ref_t'].size} references, "
                            f"{s['strikes'].size} left heel strikes, {s['updates'].size} adaptation reports)")
     strikes = s["strikes"][s["strikes"] >= s["ref_t"][0]]
-    live = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    # Samples where the generator HELD (its phase input was stale: on a busy machine the Python
+    # graph sometimes lags the simulator by > 100 ms) say nothing about the adaptation; they are
+    # left out of R and counted instead.
+    tracking = s["ref_hold"] == 0
+    near = np.clip(np.searchsorted(s["ref_t"], s["js_t"]), 0, s["ref_t"].size - 1)
+    keep = tracking[near]
+    live = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], s["js_t"][keep], s["js_q"][keep], strikes)
     r = np.vstack([s["first_before"][:1], live])
     summary = summarize(r)
     return {"per_cycle_rmse": r.tolist(), "before": summary.before.tolist(), "after": summary.after.tolist(),
             "convergence": summary.convergence.tolist(), "cycles": summary.cycles,
             "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
-            "updates": int(s["updates"].size), "series": s, "strikes": strikes}
+            "updates": int(s["updates"].size), "held_fraction": float(1.0 - tracking.mean()),
+            "series": s, "strikes": strikes}
 
 
 def analyse_torque(bag: pathlib.Path) -> dict:
@@ -191,12 +200,12 @@ def analyse_torque(bag: pathlib.Path) -> dict:
 
 def table3(rows: list[tuple[str, str, dict]]) -> str:
     lines = ["| subject | note | cycles | RMSE before (hip/knee, rad) | RMSE after (hip/knee, rad) | "
-             "convergence cycle (hip/knee) | update time (ms, median) |",
-             "|---|---|---|---|---|---|---|"]
+             "convergence cycle (hip/knee) | update time (ms, median) | reference held |",
+             "|---|---|---|---|---|---|---|---|"]
     for subject, note, a in rows:
         b, f, c = a["before"], a["after"], a["convergence"]
         lines.append(f"| {subject} | {note} | {a['cycles']} | {b[0]:.3f}/{b[1]:.3f} | {f[0]:.3f}/{f[1]:.3f} | "
-                     f"{c[0]}/{c[1]} | {a['update_time_ms']:.2f} |")
+                     f"{c[0]}/{c[1]} | {a['update_time_ms']:.2f} | {100 * a['held_fraction']:.1f} % |")
     return "\n".join(lines)
 
 
@@ -282,6 +291,8 @@ def main(argv=None) -> int:
                     speed=True)
     table = table3(rows)
     defs = "\n".join(f"- {k}: {v.format(tail=5, tolerance=0.2)}" for k, v in DEFINITIONS.items())
+    defs += ("\n- reference held: share of reference samples the generator held because its phase input was "
+             "stale (> 100 ms); they are left out of R")
     text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.\n\n"
             f"{table}\n\nDefinitions:\n{defs}\n\nPaper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, "
             f"0.065/0.089, 0.057/0.061 rad; convergence at the 3rd-5th cycle.\n")
