@@ -2,26 +2,35 @@
 
 The live graph (gait_phase, promp_generator, pibb_adapter on simulated time; the simulated
 exoskeleton + CAN bridge in sim_host) walks the simulated subject new_short_light for 20 s at half
-speed, with a model learned from the simulator's training wearers; a recorder keeps every topic
-the evaluation needs. evaluate_bag then replays the recording through the same cores: heel
-strikes re-detected from /hexo/shoe_forces, one LegAdapter per leg built like the node's (same
-AdapterConfig as the node's parameters, same seed -> SeedSequence(seed).spawn(2)).
+speed, with a model learned from the simulator's training wearers; a recorder (--use-sim-time)
+keeps joint states, shoe forces, gait events, references, adaptation reports and weights. The
+evaluation replays the recording through the same cores with one LegAdapter per leg built like
+the node's: the same AdapterConfig as the parameters given to the node, the same seed
+(SeedSequence(seed).spawn(2), left then right).
 
-Both run the same deterministic code on the same joint samples, so they agree exactly except
-where transport differs: the live adapter receives /hexo/joint_states best-effort (a sample the
-recorder got but the adapter did not, or the reverse, changes that cycle's resampled data), and
-its cycle boundaries are the gait_phase node's events (from the shoe forces IT received). What
-is compared, and why those tolerances (measured values in the test messages and the report):
+Both run the same deterministic code on the same joint samples, so where transport changed
+nothing they agree EXACTLY. Transport differs in three ways, each handled and explained:
+(1) /hexo/joint_states and /hexo/shoe_forces are best-effort, so the live adapter's copy and the
+recorder's copy can each lose samples under load; (2) the live cycle boundaries are the
+gait_phase node's strikes, the plain evaluation re-detects them from the RECORDED forces (its
+auto-calibrated weight starts from other samples: measured 0.01-0.14 ms apart on the first 4
+strikes, then identical); (3) a cycle refused on one side only shifts that side's RNG stream.
 
-* the cycles: every live update closes at a heel strike the evaluation also found (within 1 ms,
-  the 500 Hz shoe sample spacing is 2 ms), and the evaluation updated at least as many cycles;
-* R before adaptation per cycle (the adapter's ``cost_before`` = tracking error of the weights in
-  effect on that cycle): the first cycle's R of each leg within 1e-6 rad when both saw the same
-  samples (no RNG involved: it is the model mean against the measured cycle), and per cycle
-  within 2 mrad median / 10 mrad max (a dropped sample or a different RNG stream after a cycle
-  refused on one side only perturbs the weights by one exploration step, measured ~...);
-* the summary (before = cycle 1, after = median of the last 5) within the same 10 mrad, and
-  both show the adaptation (after < before).
+* cycles: the evaluation segmented at the live node's recorded strikes, with the cycles the live
+  adapter refused marked refused too (:func:`_as_live_adapter_saw`), adapts the same cycles;
+* per-cycle R before adaptation (the adapter's ``cost_before``: tracking error of the weights in
+  effect on that cycle), while both are in step: measured |live - eval| = 0 on every cycle of both
+  legs (bit-identical); with (2) instead (force segmentation) up to 3.9 mrad (median 0.3).
+  Bounds: cycle 1 (model mean, no RNG) 1 mrad, median 1.5 mrad, max 10 mrad. A control shows the
+  comparison discriminates: the same evaluation with seed + 1 differs by a median 3.4-5.4 mrad,
+  max 11-14 mrad, and must exceed the median bound;
+* the plain hexo-eval run (force segmentation) finds every live strike within 1 ms (measured
+  max 0.14 ms) and its Table-3 summary matches the live reports: before (cycle 1) within 1 mrad
+  when both start on the same cycle, after (median of the last 5) within 5 mrad (measured
+  0.2-1.0 mrad; different RNG streams after a boundary difference give 1-4 mrad); both halve R.
+* When the RECORDING lost samples on the first cycles (a machine so overloaded that the
+  evaluation refuses, for a gap, a cycle the live adapter used), one-to-one comparison is
+  impossible and those tests skip with the reason; seen at load 10-12 on the 2-core machine.
 """
 from __future__ import annotations
 
