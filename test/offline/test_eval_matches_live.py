@@ -20,10 +20,11 @@ strikes, then identical); (3) a cycle refused on one side only shifts that side'
   adapter refused marked refused too (:func:`_as_live_adapter_saw`), adapts the same cycles;
 * per-cycle R before adaptation (the adapter's ``cost_before``: tracking error of the weights in
   effect on that cycle), while both are in step: measured |live - eval| = 0 on every cycle of both
-  legs (bit-identical); with (2) instead (force segmentation) up to 3.9 mrad (median 0.3).
-  Bounds: cycle 1 (model mean, no RNG) 1 mrad, median 1.5 mrad, max 10 mrad. A control shows the
-  comparison discriminates: the same evaluation with seed + 1 differs by a median 3.4-5.4 mrad,
-  max 11-14 mrad, and must exceed the median bound;
+  legs in three runs (bit-identical); with (2) instead (force segmentation) 0.03-0.2 mrad on the
+  first cycles, growing to 3.9 mrad (median 0.3) as the perturbation is amplified by later
+  updates. Bounds: first 3 cycles 1 mrad, median 3 mrad, max 10 mrad. A control shows the
+  comparison discriminates: the same evaluation with seed + 1 differs by 3.5-11 mrad on cycles
+  2-3 (and by a median 1.4-5 mrad overall), and must exceed the early bound;
 * the plain hexo-eval run (force segmentation) finds every live strike within 1 ms (measured
   max 0.14 ms) and its Table-3 summary matches the live reports: before (cycle 1) within 1 mrad
   when both start on the same cycle, after (median of the last 5) within 5 mrad (measured
@@ -69,7 +70,8 @@ NODE_CONFIG = AdapterConfig(num_steps=150, iterations_per_cycle=20, exploration_
                             pibb=PIBBConfig(num_rollouts=50, exploration="adapt", adaptation_rate=0.5,
                                             covariance_floor=1e-6))
 FIRST_CYCLE_TOL = 1e-3      # rad
-MEDIAN_TOL = 1.5e-3         # rad, median over cycles of max |live - eval| over the leg's joints
+EARLY_CYCLES = 3
+MEDIAN_TOL = 3e-3           # rad, median over cycles of max |live - eval| over the leg's joints
 MAX_TOL = 10e-3             # rad
 AFTER_TOL = 5e-3            # rad
 MIN_SYNCED = 8              # cycles per leg compared one to one
@@ -206,13 +208,16 @@ def test_per_cycle_r_before_matches_the_live_reports(live_walk, leg):
     summary = (f"{leg}: |R live - R eval| per cycle (rad) {np.round(diff, 5)}; "
                f"median {np.median(diff):.5f}, max {diff.max():.5f}")
     print(summary)
-    assert diff[0] <= FIRST_CYCLE_TOL, summary        # model mean vs measured cycle 1: no RNG involved
+    # The first EARLY_CYCLES: cycle 1 is the model mean (no RNG), the next ones follow one or two
+    # updates; later a perturbation (a lost sample) can grow to the scatter of a seed change.
+    assert diff[:EARLY_CYCLES].max() <= FIRST_CYCLE_TOL, summary
     assert np.median(diff) <= MEDIAN_TOL, summary
     assert diff.max() <= MAX_TOL, summary
-    # The comparison tells RNG streams apart: the same evaluation with another seed is not close.
+    # The comparison tells RNG streams apart: the same evaluation with another seed is not close
+    # on the early cycles (measured 3.5-11 mrad on cycles 2-3).
     control, _ = _pairs(live_walk, leg, live_walk["control"])
     other = _differences(control)
-    assert other[0] <= FIRST_CYCLE_TOL and np.median(other[1:]) > MEDIAN_TOL, np.round(other, 5)
+    assert other[0] <= FIRST_CYCLE_TOL and other[1:EARLY_CYCLES].max() > FIRST_CYCLE_TOL, np.round(other, 5)
 
 
 @pytest.mark.parametrize("leg", ["L", "R"])
