@@ -72,6 +72,10 @@ class BusIO:
         self.rcvbuf_obtained = 0
         self.last_error = ""
         self._anc = _ancillary_size()
+        # A send that found the interface gone (set by the tx thread, acted on by recv): the
+        # kernel reports ENETDOWN once per socket, to whichever call comes first, so when a send
+        # consumes it the receive side never sees it and would not reopen.
+        self._send_link_error = ""
 
     # ---------------------------------------------------------------- state
     @property
@@ -160,6 +164,12 @@ class BusIO:
         bus, sock = self._bus, self._sock
         if bus is None:
             return None
+        if self._send_link_error:
+            text, self._send_link_error = self._send_link_error, ""
+            self.receive_errors += 1
+            self.close()
+            self._failed(text, "recv")
+            return None
         try:
             msg = self._recv_socketcan(sock, timeout) if sock is not None else bus.recv(timeout)
         except Exception as exc:  # CanOperationError (ENETDOWN, ENODEV, ...), OSError, bad frames
@@ -175,7 +185,10 @@ class BusIO:
         ready, _, _ = select.select([sock], [], [], timeout)
         if not ready:
             return None
-        cf, ancdata, _flags, _addr = sock.recvmsg(CANFD_MTU, self._anc)
+        try:  # non-blocking: select may have woken for an error another thread consumed
+            cf, ancdata, _flags, _addr = sock.recvmsg(CANFD_MTU, self._anc, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return None
         timestamp = None
         for level, kind, data in ancdata:
             if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
@@ -207,4 +220,6 @@ class BusIO:
             code = getattr(exc, "error_code", None)
             why = errno.errorcode.get(code, str(code)) if isinstance(code, int) else ""
             self.log("send", f"send 0x{frame_id:X} failed {why}: {exc}")
+            if code in (errno.ENETDOWN, errno.ENODEV, errno.ENXIO):
+                self._send_link_error = f"send on {self.interface}:{self.channel} failed: {exc}"
             return False
