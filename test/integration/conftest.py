@@ -8,16 +8,11 @@ import random
 import threading
 import time
 
-import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from hexo_motion.core import promp_io                      # noqa: E402
-from hexo_motion.core.promp import ProMP                   # noqa: E402
 from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
-
-JOINTS = ["left_hip", "left_knee", "right_hip", "right_knee"]
 
 
 @pytest.fixture(scope="session")
@@ -27,32 +22,9 @@ def domain_env():
 
 @pytest.fixture(scope="session")
 def training_model(tmp_path_factory) -> pathlib.Path:
-    """A ProMP learned from the simulator's three training wearers (true joint angles, paired
-    left/right cycles), as the offline learning would produce from their bags."""
-    from hexo_sim_node.subjects import get_subject
-    from hexo_sim_node.wearer import VirtualWearer
-    demos = []
-    for seed, name in enumerate(("train_1", "train_2", "train_3")):
-        wearer = VirtualWearer(get_subject(name), seed=seed)
-        t = np.arange(0.0, 20.0, 0.002)
-        states = [wearer.state(x) for x in t]
-        pos = np.array([s.position for s in states])
-        hs_l = np.flatnonzero(np.diff(np.array([s.stride_index[0] for s in states])) > 0) + 1
-        hs_r = np.flatnonzero(np.diff(np.array([s.stride_index[1] for s in states])) > 0) + 1
-        for a, b in zip(hs_l[:-1], hs_l[1:]):
-            right = [(c, d) for c, d in zip(hs_r[:-1], hs_r[1:]) if a <= c < b]
-            if not right:
-                continue
-            c, d = right[0]
-            E = 100
-            zl = np.arange(E) / E
-            left = np.column_stack([np.interp(zl * (b - a) + a, np.arange(len(t)), pos[:, j]) for j in (0, 1)])
-            rightq = np.column_stack([np.interp(zl * (d - c) + c, np.arange(len(t)), pos[:, j]) for j in (2, 3)])
-            demos.append(np.column_stack([left, rightq]))
-    model = ProMP.fit(demos, JOINTS)
-    path = tmp_path_factory.mktemp("model") / "model.json"
-    promp_io.save(model, path)
-    return path
+    """A ProMP learned from the simulator's three training wearers (see hexo_live_model)."""
+    from hexo_live_model import training_model_file
+    return training_model_file(tmp_path_factory.mktemp("model"))
 
 
 class Listener:

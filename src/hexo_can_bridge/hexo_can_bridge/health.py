@@ -4,9 +4,10 @@ Everything bad the bridge sees (unknown IDs, wrong DLC, out-of-range values, CRC
 frames, bus-off, kernel drops, reopen attempts, counter gaps) is counted here, logged through a
 throttled logger, and turned into ROS-free `DiagStatus` records that the node converts to
 diagnostic_msgs/DiagnosticArray. A frame is stale when no valid frame of it has been received for
-more than `stale_timeout` (default 50 ms, i.e. 25 cycles of a 500 Hz joint frame or 5 of a 100 Hz
-force frame); only frames the DBC marks "Cyclic" are expected, event frames (faults, safe-stop)
-are not.
+more than max(`stale_timeout`, 2.5 x its DBC cycle time): 50 ms by default, i.e. 25 cycles of a
+500 Hz joint frame or 5 of a 100 Hz force frame, but 250 ms for the 10 Hz status frame, which a
+flat 50 ms would call stale between every two frames. Only frames the DBC marks "Cyclic" are
+expected, event frames (faults, safe-stop) are not.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ from typing import Callable
 from .protocol import COUNTER_MODULO, Protocol
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
+
+STALE_CYCLES = 2.5     # a cyclic frame is stale after this many of its periods (at least stale_timeout)
 
 # SocketCAN error-frame class bits (linux/can/error.h), for describing error frames.
 CAN_ERR_TX_TIMEOUT = 0x001
@@ -111,6 +114,8 @@ class HealthMonitor:
         self.started = clock()
         self.frames = {s.name: FrameStats() for s in protocol.received_frames()}
         self.expected = tuple(s.name for s in protocol.received_frames() if s.send_type == "Cyclic")
+        self.stale_limit = {s.name: max(stale_timeout, STALE_CYCLES * (s.cycle_time_s or 0.0))
+                            for s in protocol.received_frames()}
         self.errors: collections.Counter = collections.Counter()  # kind -> count
         self.unknown_ids: collections.Counter = collections.Counter()  # "0x7FF" / "0x00000110x" (extended) -> count
         self.error_frames = 0
@@ -181,7 +186,7 @@ class HealthMonitor:
         for name in self.expected:
             last = self.frames[name].last_rx
             ref = self.started if last is None else last
-            if now - ref > self.stale_timeout:
+            if now - ref > self.stale_limit[name]:
                 out.append(name)
         return out
 

@@ -1,9 +1,8 @@
-"""A ProMP learned from the simulator's three training wearers, for the offline-vs-live tests.
-
-Same construction as test/integration/conftest.py's ``training_model`` fixture (true joint angles
-of the wearers, left cycle paired with the right cycle that starts during it, E = 100): a
-module with a unique name because test folders are not packages (importing another folder's
-conftest would clash with pytest's own import of it)."""
+"""A ProMP learned from the simulator's three training wearers (their true joint angles, each left
+cycle paired with the right cycle that starts during it, E = 100), as the offline learning would
+produce from their bags: the model of the closed-loop and offline-vs-live tests. A module with a
+unique name in test/ (on sys.path through the root conftest) because test folders are not
+packages."""
 from __future__ import annotations
 
 import pathlib
