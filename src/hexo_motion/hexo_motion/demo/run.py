@@ -97,6 +97,8 @@ class Walk:
                 sim = NodeProcess.node("hexo_sim_node", "sim", logs, self.env, args=[*sim_args, "--rate", str(self.rate)],
                                        params={"interface": "socketcan", "channel": "vcan0"})
                 procs.append(sim)
+            if model is not None:   # once references flow, the operator clears the start-up safe stop
+                procs.append(NodeProcess.module("hexo_motion.demo.operator", logs, self.env, label="operator"))
             start = time.monotonic()
             expected = seconds / self.rate
             while sim.alive():

@@ -42,8 +42,14 @@ def main(argv=None) -> int:
                    "rate": args.rate, "publish_clock": True,
                    # /clock at the generator's 500 Hz, not the 1 kHz tick: every node on sim time
                    # handles each /clock message, and half of them would only cost CPU.
-                   "clock_rate_hz": 500.0})
-    executor = rclpy.executors.MultiThreadedExecutor(num_threads=2)
+                   "clock_rate_hz": 500.0,
+                   # Ground truth is for tests and plots: 100 Hz is plenty (heel-strike times in it
+                   # are exact values, not samples) and saves 400 large messages per second.
+                   "gt_rate_hz": 100.0})
+    # One executor thread: the simulator and the bridge's bus I/O run in their own threads; the
+    # executor only serves the reference subscription and timers (a MultiThreadedExecutor costs
+    # about half of this process's CPU in futures and wait-set bookkeeping, measured with py-spy).
+    executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(sim)
     executor.add_node(bridge)
     try:
