@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hexo_motion.core.tracking_metrics import convergence_cycle, per_cycle_rmse, summarize
+from hexo_motion.core.tracking_metrics import per_cycle_rmse, series_summary
 
 
 def test_per_cycle_rmse_matches_a_hand_computation():
@@ -26,12 +26,12 @@ def test_reference_is_interpolated_to_measurement_times():
     assert np.isnan(r[1, 0])               # one sample only: not a cycle
 
 
-def test_convergence_and_summary_definitions():
-    r = np.array([[0.30], [0.20], [0.12], [0.11], [0.13], [0.10], [0.11], [0.12]])
-    s = summarize(r, tail=5, tolerance=0.2)
-    assert s.before[0] == 0.30
-    assert s.after[0] == pytest.approx(0.11)          # median of the last five
-    assert s.convergence[0] == 3                       # 0.12 <= 1.2 * 0.11 = 0.132 from cycle 3 on
-    assert convergence_cycle(np.array([0.1, 0.5, 0.1]), 0.1, 0.2) == 3
-    with pytest.raises(ValueError, match="at least 2 complete cycles"):
-        summarize(np.array([[0.1]]))
+def test_summary_definitions_on_a_hand_made_series():
+    r = [0.30, 0.20, 0.12, 0.11, 0.13, 0.10, 0.11, 0.12]
+    s = series_summary(r)
+    assert s["before"] == 0.30
+    assert s["after"] == pytest.approx(0.11)           # median of the last five
+    # band: 0.11 + max(0.011, 0.01, 3 sigma of the late R) with sigma = 1.4826 * MAD(0.13, 0.10, 0.11, 0.12)
+    # = 1.4826 * 0.01 -> 0.11 + 0.0445; the first cycle inside it (and the medians after) is cycle 3.
+    assert s["convergence_cycle"] == 3
+    assert series_summary([0.1])["convergence_cycle"] is None

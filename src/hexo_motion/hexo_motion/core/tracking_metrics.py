@@ -4,24 +4,31 @@ Per gait cycle c (heel strike to heel strike of one leg) and joint j:
 
     R_cj = sqrt(mean_t (q_ref_j(t) - q_j(t))^2)        (paper Eq. 14, on the samples of the cycle)
 
-with the reference interpolated to the measurement times. From the series R_1, R_2, ...:
-
-* before adaptation  = R_1 (the first complete cycle, against the offline model);
-* after adaptation   = median of the last `tail` cycles (robust to the step-to-step
-                       variability the paper mentions: "the error must fluctuate");
-* convergence cycle  = the first cycle c from which every later R stays at most
-                       (1 + `tolerance`) times the final level; 1-based like the paper's "3rd cycle".
+with the reference interpolated to the measurement times. From the series R_1, R_2, ...: before,
+after and the convergence cycle as DEFINITIONS says; one definition for the live demo and the
+offline evaluation (offline.evaluate uses it too).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 
+AFTER_WINDOW = 5
+CONV_WINDOW = 3
+CONV_TOLERANCE = 0.10
+CONV_ABSOLUTE = 0.01        # rad
+
 DEFINITIONS = {
-    "before": "R (Eq. 14) of the offline model on the first complete gait cycle (walked before any update)",
-    "after": "median R of the last {tail} cycles",
-    "convergence": "first cycle (1-based) from which every later cycle's R stays <= (1 + {tolerance:g}) x 'after'",
+    "R": "Eq. 14 RMSE (rad) of the reference in effect during a cycle (weights after all earlier "
+         "updates) against the measured cycle",
+    "before": "R of the first usable cycle (the offline model / initial DMP, before any update)",
+    "after": f"median R over the last {AFTER_WINDOW} usable cycles",
+    "convergence": (f"first cycle with R <= after + max({CONV_TOLERANCE:.0%} of after, {CONV_ABSOLUTE} rad, "
+                    f"3 x robust sigma of R over the second half of the walk) from which the running median "
+                    f"of R over {CONV_WINDOW} cycles stays in that band to the end of the walk "
+                    f"('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
+    "update_time": "median computation time of one update (ms)",
 }
 
 
@@ -45,30 +52,30 @@ def per_cycle_rmse(ref_t, ref_q, meas_t, meas_q, strikes) -> np.ndarray:
     return out
 
 
-def convergence_cycle(r: np.ndarray, final: float, tolerance: float) -> int:
-    """1-based first cycle from which every R is <= (1 + tolerance) * final (NaN cycles skipped)."""
-    r = np.asarray(r, float)
-    ok = ~(r > (1.0 + tolerance) * final)          # NaN counts as ok (no evidence against)
-    for c in range(r.size):
-        if ok[c:].all():
-            return c + 1
-    return r.size
+def series_summary(r) -> dict:
+    """before / after / convergence cycle / improvement of one joint's R series (DEFINITIONS).
 
-
-@dataclass
-class AdaptationSummary:
-    before: np.ndarray          # (J,) R of cycle 1
-    after: np.ndarray           # (J,) median R of the last `tail` cycles
-    convergence: np.ndarray     # (J,) 1-based cycle
-    cycles: int
-
-
-def summarize(r: np.ndarray, tail: int = 5, tolerance: float = 0.2) -> AdaptationSummary:
-    """Table-3 numbers from a (C, J) per-cycle R series (see the module docstring)."""
-    r = np.asarray(r, float)
-    valid = r[~np.isnan(r).all(axis=1)]
-    if valid.shape[0] < 2:
-        raise ValueError(f"need at least 2 complete cycles to summarise adaptation, got {valid.shape[0]}")
-    after = np.nanmedian(valid[-tail:], axis=0)
-    conv = np.array([convergence_cycle(valid[:, j], after[j], tolerance) for j in range(valid.shape[1])])
-    return AdaptationSummary(valid[0], after, conv, valid.shape[0])
+    Why the band is not a plain percentage: every step of a person differs, so R keeps
+    fluctuating after convergence; a purely relative band called a real NONAN walk converged at
+    cycle 32 that visibly converged at cycle 3. The band therefore also admits 0.01 rad and three
+    robust standard deviations of the walk's own late R."""
+    r = np.asarray(r, dtype=float)
+    r = r[~np.isnan(r)]
+    n = r.size
+    if n == 0:
+        return {"before": math.nan, "after": math.nan, "convergence_cycle": None, "improvement": math.nan,
+                "cycles": 0}
+    before = float(r[0])
+    after = float(np.median(r[-AFTER_WINDOW:])) if n > 1 else math.nan
+    conv = None
+    if n > AFTER_WINDOW:
+        tail = r[n // 2:]
+        sigma = 1.4826 * float(np.median(np.abs(tail - np.median(tail))))
+        level = after + max(CONV_TOLERANCE * after, CONV_ABSOLUTE, 3.0 * sigma)
+        smooth = np.array([np.median(r[c:c + CONV_WINDOW]) for c in range(n - CONV_WINDOW + 1)])
+        above = np.flatnonzero(smooth > level)
+        start = 0 if above.size == 0 else int(above[-1]) + 1      # windows from here stay in the band
+        inside = [c for c in range(start, smooth.size) if r[c] <= level]
+        conv = inside[0] + 1 if inside else None
+    return {"before": before, "after": after, "convergence_cycle": conv,
+            "improvement": (before - after) / before if before > 0 else math.nan, "cycles": int(n)}

@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from ..core.tracking_metrics import DEFINITIONS, per_cycle_rmse, summarize
+from ..core.tracking_metrics import DEFINITIONS, per_cycle_rmse, series_summary
 from .processes import NodeProcess, native_vcan, ros_env
 
 TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
@@ -174,9 +174,10 @@ def analyse(bag: pathlib.Path) -> dict:
     keep = tracking[near]
     live = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], s["js_t"][keep], s["js_q"][keep], strikes)
     r = np.vstack([s["first_before"][:1], live])
-    summary = summarize(r)
-    return {"per_cycle_rmse": r.tolist(), "before": summary.before.tolist(), "after": summary.after.tolist(),
-            "convergence": summary.convergence.tolist(), "cycles": summary.cycles,
+    joints = [series_summary(r[:, j]) for j in range(r.shape[1])]
+    return {"per_cycle_rmse": r.tolist(), "before": [j["before"] for j in joints],
+            "after": [j["after"] for j in joints], "convergence": [j["convergence_cycle"] for j in joints],
+            "cycles": joints[0]["cycles"],
             "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
             "updates": int(s["updates"].size), "held_fraction": float(1.0 - tracking.mean()),
             "series": s, "strikes": strikes}
@@ -205,7 +206,8 @@ def table3(rows: list[tuple[str, str, dict]]) -> str:
              "convergence cycle (hip/knee) | update time (ms, median) | reference held |",
              "|---|---|---|---|---|---|---|---|"]
     for subject, note, a in rows:
-        b, f, c = a["before"], a["after"], a["convergence"]
+        b, f = a["before"], a["after"]
+        c = ["-" if x is None else x for x in a["convergence"]]
         lines.append(f"| {subject} | {note} | {a['cycles']} | {b[0]:.3f}/{b[1]:.3f} | {f[0]:.3f}/{f[1]:.3f} | "
                      f"{c[0]}/{c[1]} | {a['update_time_ms']:.2f} | {100 * a['held_fraction']:.1f} % |")
     return "\n".join(lines)
@@ -292,7 +294,7 @@ def main(argv=None) -> int:
     plot_adaptation(rows[2][2], out / "fig9_speed_change.png", f"Speed changes, {rows[2][0]} (cf. paper Fig. 9)",
                     speed=True)
     table = table3(rows)
-    defs = "\n".join(f"- {k}: {v.format(tail=5, tolerance=0.2)}" for k, v in DEFINITIONS.items())
+    defs = "\n".join(f"- {k}: {v}" for k, v in DEFINITIONS.items())
     defs += ("\n- reference held: share of reference samples the generator held because its phase input was "
              "stale (> 100 ms); they are left out of R")
     text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.\n\n"

@@ -52,44 +52,7 @@ from ..core.cycles import resample_cycle
 from .importer import LEG_NAME, LEGS
 from .segmentation import detect_cycles, leg_cycles, leg_of, read_walk
 
-AFTER_WINDOW = 5
-CONV_WINDOW = 3
-CONV_TOLERANCE = 0.10
-CONV_ABSOLUTE = 0.01        # rad
-DEFINITIONS = {
-    "R": "Eq. 14 RMSE (rad) of the reference in effect during a cycle (weights after all earlier "
-         "updates) against the measured cycle, E phase steps",
-    "before": "R of the first usable cycle (offline model / initial DMP)",
-    "after": f"median R over the last {AFTER_WINDOW} usable cycles",
-    "convergence": (f"first cycle with R <= after + max({CONV_TOLERANCE:.0%} of after, {CONV_ABSOLUTE} rad, "
-                    f"3 x robust sigma of R over the second half of the walk) from which the running median "
-                    f"of R over {CONV_WINDOW} cycles stays in that band to the end of the walk "
-                    f"('-' = never or fewer than {AFTER_WINDOW + 1} cycles)"),
-    "update_time": "median computation time of one update (ms)",
-}
-
-
-def series_summary(r) -> dict:
-    """before / after / convergence cycle / improvement of one joint's R series (module doc)."""
-    r = np.asarray(r, dtype=float)
-    n = r.size
-    if n == 0:
-        return {"before": math.nan, "after": math.nan, "convergence_cycle": None, "improvement": math.nan,
-                "cycles": 0}
-    before = float(r[0])
-    after = float(np.median(r[-AFTER_WINDOW:])) if n > 1 else math.nan
-    conv = None
-    if n > AFTER_WINDOW:
-        tail = r[n // 2:]
-        sigma = 1.4826 * float(np.median(np.abs(tail - np.median(tail))))
-        level = after + max(CONV_TOLERANCE * after, CONV_ABSOLUTE, 3.0 * sigma)
-        smooth = np.array([np.median(r[c:c + CONV_WINDOW]) for c in range(n - CONV_WINDOW + 1)])
-        above = np.flatnonzero(smooth > level)
-        start = 0 if above.size == 0 else int(above[-1]) + 1      # windows from here stay in the band
-        inside = [c for c in range(start, smooth.size) if r[c] <= level]
-        conv = inside[0] + 1 if inside else None
-    return {"before": before, "after": after, "convergence_cycle": conv,
-            "improvement": (before - after) / before if before > 0 else math.nan, "cycles": int(n)}
+from ..core.tracking_metrics import DEFINITIONS, series_summary  # noqa: F401  (one definition, re-exported)
 
 
 def _leg_blocks(model, leg: str):
