@@ -15,14 +15,15 @@ from hexo_motion.core.promp import ProMP
 JOINTS = ["left_hip", "left_knee", "right_hip", "right_knee"]
 
 
-def training_model_file(folder) -> pathlib.Path:
-    """Fit the model and save it as ``folder/model.json``; returns the path."""
+def training_model_file(folder, seconds: float = 20.0, dt: float = 0.002) -> pathlib.Path:
+    """Fit the model and save it as ``folder/model.json``; returns the path. (`seconds` and `dt`
+    of each wearer's walk: the slow test VM uses a shorter, coarser one.)"""
     from hexo_sim_node.subjects import get_subject
     from hexo_sim_node.wearer import VirtualWearer
     demos = []
     for seed, name in enumerate(("train_1", "train_2", "train_3")):
         wearer = VirtualWearer(get_subject(name), seed=seed)
-        t = np.arange(0.0, 20.0, 0.002)
+        t = np.arange(0.0, seconds, dt)
         states = [wearer.state(x) for x in t]
         pos = np.array([s.position for s in states])
         hs_l = np.flatnonzero(np.diff(np.array([s.stride_index[0] for s in states])) > 0) + 1

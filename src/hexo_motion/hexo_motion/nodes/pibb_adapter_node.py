@@ -122,7 +122,8 @@ class PibbAdapterNode(Node):
             self.get_logger().info(f"resumed from {self.state_file}: " + ", ".join(
                 f"{leg} {a.updates} updates" for leg, a in self.adapters.items()))
         self.buffers = {leg: _LegBuffer() for leg in self.adapters}
-        self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0}
+        self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0,
+                         "samples_out_of_order": 0}
         self.last_refusal = ""
         self.version = sum(a.updates for a in self.adapters.values())
         self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], RELIABLE)
@@ -148,6 +149,11 @@ class PibbAdapterNode(Node):
         eff = np.asarray(msg.effort, dtype=float) if len(msg.effort) == len(names) else np.full(len(names), np.nan)
         self.counters["samples"] += 1
         for leg, buf in self.buffers.items():
+            if buf.times and t <= buf.times[-1]:
+                # Same or older stamp (a bridge stamping on a coarse /clock, a replayed burst):
+                # keep the first, so a cycle's time axis stays strictly increasing.
+                self.counters["samples_out_of_order"] += 1
+                continue
             idx = [order[i] for i in self.leg_index[leg]]
             buf.times.append(t)
             buf.positions.append(pos[idx])
