@@ -218,8 +218,24 @@ def _filtered(key: Key, subjects) -> bool:
 
 
 # ----------------------------------------------------------------------------- IPOL foot IMU
+class _Keyed:
+    """A record identified by (subject, trial, side)."""
+
+    @property
+    def key(self) -> Key:
+        return (self.subject, self.trial, self.side)
+
+
+class _Timed(_Keyed):
+    """A keyed record sampled at `time_s`."""
+
+    @property
+    def rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.time_s)))
+
+
 @dataclass(frozen=True)
-class ImuTrial:
+class ImuTrial(_Timed):
     """One foot IMU stream (Xsens, 100 Hz): acc in m/s^2 and gyro in rad/s, sensor frame, (n, 3)."""
 
     subject: str
@@ -230,17 +246,9 @@ class ImuTrial:
     acc: np.ndarray
     gyr: np.ndarray
 
-    @property
-    def key(self) -> Key:
-        return (self.subject, self.trial, self.side)
-
-    @property
-    def rate_hz(self) -> float:
-        return float(1.0 / np.median(np.diff(self.time_s)))
-
 
 @dataclass(frozen=True)
-class AnnotatedSteps:
+class AnnotatedSteps(_Keyed):
     """Hand-annotated (toe-off, heel-strike) sample pairs of one foot: each pair is one swing."""
 
     subject: str
@@ -251,10 +259,6 @@ class AnnotatedSteps:
     age: float
     height_cm: float
     rate_hz: float = IPOL_RATE_HZ
-
-    @property
-    def key(self) -> Key:
-        return (self.subject, self.trial, self.side)
 
     @property
     def heel_strike_s(self) -> np.ndarray:
@@ -310,7 +314,7 @@ def load_ipol_events(path, subjects=None) -> dict[Key, AnnotatedSteps]:
 
 # ----------------------------------------------------------------------------- NONAN walks
 @dataclass(frozen=True)
-class LegRecording:
+class LegRecording(_Timed):
     """One leg of an overground walk (200 Hz): joint angles, segment pitch, contact labels."""
 
     subject: str
@@ -325,14 +329,6 @@ class LegRecording:
     thigh_pitch_rad: np.ndarray
     shank_pitch_rad: np.ndarray
     foot_pitch_rad: np.ndarray
-
-    @property
-    def key(self) -> Key:
-        return (self.subject, self.trial, self.side)
-
-    @property
-    def rate_hz(self) -> float:
-        return float(1.0 / np.median(np.diff(self.time_s)))
 
     @property
     def heel_strike_indices(self) -> np.ndarray:
@@ -370,7 +366,7 @@ def load_nonan(path, subjects=None) -> dict[Key, LegRecording]:
 
 # ----------------------------------------------------------------------------- phase-averaged
 @dataclass(frozen=True)
-class PhaseAveragedCycle:
+class PhaseAveragedCycle(_Keyed):
     """One averaged gait cycle of one leg over phase in [0, 1) (phase 0 = heel strike)."""
 
     subject: str
@@ -381,10 +377,6 @@ class PhaseAveragedCycle:
     phase: np.ndarray
     hip_flexion_rad: np.ndarray
     knee_flexion_rad: np.ndarray
-
-    @property
-    def key(self) -> Key:
-        return (self.subject, self.trial, self.side)
 
 
 def load_gait_signatures(path, subjects=None) -> dict[Key, PhaseAveragedCycle]:
