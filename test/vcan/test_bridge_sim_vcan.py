@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import pathlib
 import signal
 import socket
 import struct
@@ -81,10 +80,10 @@ class Listener:
         self.node = rclpy.create_node("vcan_bridge_sim_listener", context=self.ctx)
         self.lock = threading.Lock()
         self.got: dict[str, list] = {k: [] for k in ("js", "shoes", "imu", "status", "diag", "gt")}
-        reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        sensor = QoSProfile(depth=200, reliability=qos_profile_sensor_data.reliability)
+        sensor = QoSProfile(depth=1000, reliability=qos_profile_sensor_data.reliability)
         for key, typ, topic, qos in (("js", JointState, "/hexo/joint_states", sensor),
                                      ("shoes", ShoeForces, "/hexo/shoe_forces", sensor),
                                      ("imu", Imu, "/hexo/imu", sensor),
@@ -384,6 +383,16 @@ def lost_by_counter(diag, frames) -> int:
     return total
 
 
+LOADED_N = 50.0  # N: heel + forefoot above this is a loaded foot (0 in swing)
+MIN_LOADED = 20  # loaded samples per foot before its match fraction is judged
+
+
+def loaded_shoe_samples(shoes) -> dict:
+    """How many ShoeForces show each foot loaded."""
+    return {side: sum(1 for m in shoes if getattr(m, f"{side}_heel") + getattr(m, f"{side}_forefoot") >= LOADED_N)
+            for side in ("left", "right")}
+
+
 # ================================================================ 1. sensor frames -> topics
 def test_sim_frames_reach_topics_as_ground_truth(rig):
     ls = rig.ls
@@ -392,9 +401,19 @@ def test_sim_frames_reach_topics_as_ground_truth(rig):
                              and ls.count_since("shoes", t0) >= 60 and ls.count_since("imu", t0) >= 10,
                              timeout=scaled(8.0), interval=0.1)
     rig.procs.check_alive("can_bridge", "sim")
-    gt, js = ls.since("gt", t0), ls.since("js", t0)
-    assert ok, f"too few messages: {len(gt)} gt, {len(js)} js, {ls.count_since('shoes', t0)} shoes, " \
-               f"{ls.count_since('imu', t0)} imu"
+    assert ok, f"too few messages: {ls.count_since('gt', t0)} gt, {ls.count_since('js', t0)} js, " \
+               f"{ls.count_since('shoes', t0)} shoes, {ls.count_since('imu', t0)} imu"
+    # Both feet loaded for a while (a wait, not a threshold): with one foot's stance cut by the
+    # window's edge the per-foot match fraction below would rest on a handful of samples.
+    vcanutil.wait_until(lambda: min(loaded_shoe_samples(ls.since("shoes", t0)).values()) >= MIN_LOADED,
+                        timeout=scaled(20.0), interval=0.2)
+    # The frames' values reach the listener one hop later (sim -> CAN -> bridge -> DDS) than the
+    # truth (sim -> DDS): take them first, let the truth of their instants arrive, and match them
+    # against all the truth received (the window's first samples describe instants before t0).
+    js, shoes = ls.since("js", t0), ls.since("shoes", t0)
+    n_gt = ls.count_since("gt", -math.inf)
+    vcanutil.wait_until(lambda: ls.count_since("gt", -math.inf) >= n_gt + 25, timeout=scaled(2.0), interval=0.05)
+    gt = ls.since("gt", -math.inf)
 
     # Joints: position fingerprint, then velocity and effort of the same instant.
     assert list(js[-1].name) == rig.names
@@ -411,30 +430,27 @@ def test_sim_frames_reach_topics_as_ground_truth(rig):
                 (j.name, m.effort[mi], g.measured_torque[gi])
 
     # Shoes: each foot's (heel, forefoot) pair while loaded equals the truth of some instant.
-    shoes = ls.since("shoes", t0)
     gt_shoe = np.array([g.shoe_force for g in gt]).reshape(-1, 2, 2)  # [sample, foot, heel/fore]
     sh = rig.p.mapping.shoes
     tol = {side: (rig.q(sh[side].frame, sh[side].signal("heel")), rig.q(sh[side].frame, sh[side].signal("forefoot")))
            for side in ("left", "right")}
     matched = {"left": 0, "right": 0}
-    loaded = {"left": 0, "right": 0}
+    loaded = loaded_shoe_samples(shoes)
     for m in shoes:
         for foot, side in enumerate(("left", "right")):
             heel, fore = getattr(m, f"{side}_heel"), getattr(m, f"{side}_forefoot")
             assert heel >= 0.0 and fore >= 0.0
-            if heel + fore < 50.0:  # unloaded (0 in swing): not a fingerprint
+            if heel + fore < LOADED_N:  # unloaded (0 in swing): not a fingerprint
                 continue
-            loaded[side] += 1
             d = np.abs(gt_shoe[:, foot, :] - (heel, fore))
             matched[side] += bool(np.any((d[:, 0] <= tol[side][0]) & (d[:, 1] <= tol[side][1])))
     record("test1_shoes", f"{len(shoes)} ShoeForces, loaded {loaded}, matched to ground truth {matched}")
-    # Each loaded sample of a foot has a truth sample of its instant for every other shoe cycle
-    # (shoes every 5 ms, truth every 2 ms), so about half match. In the slow VM the window is a
-    # fraction of a stride and one foot may be in swing throughout: judge a foot with >= 10
-    # loaded samples, and both together.
+    # A loaded sample has a truth sample of its instant for every other shoe cycle (shoes every
+    # 5 ms, truth every 2 ms), so about half match; a swapped foot, swapped heel/forefoot or a
+    # wrong scale matches none. Judge a foot with >= MIN_LOADED loaded samples, and both together.
     assert matched["left"] + matched["right"] >= 10, f"shoe samples equal to the truth: {matched} of {loaded}"
     for side in ("left", "right"):
-        if loaded[side] >= 10:
+        if loaded[side] >= MIN_LOADED:
             assert matched[side] >= loaded[side] / 4, f"{side} shoe: {matched[side]} of {loaded[side]} equal the truth"
 
     # IMU: a unit quaternion within quantization; specific force of a walking pelvis ~ gravity.
@@ -561,7 +577,6 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
 
 # ================================================================ 3. frames stop -> stale
 def test_frames_stop_stale_within_100ms(rig):
-    ls = rig.ls
     p = rig.p
     enc_lh = rig.joints[0].encoder.frame
     sock = filtered_socket(rig.channel, [p.frame_id(enc_lh)])
