@@ -42,4 +42,5 @@ pibb_adapter:
     num_steps: 150              # E
     iterations_per_cycle: 20       # PI^BB iterations per heel strike (paper: 1; see core/online_adapter.py)
     exploration_scale: 4.0         # x the leg block of the learned ProMP covariance
+    target_memory: 0.5             # weight of earlier cycles in each update's target (paper: 0)
     seed: 0

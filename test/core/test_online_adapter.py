@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from hexo_motion.core.basis import VonMisesBasis
-from hexo_motion.core.online_adapter import (AdapterConfig, AdapterStateError, CycleRejected, LegAdapter,
-                                             load_adapter_state, save_adapter_state)
+from hexo_motion.core.online_adapter import (AdapterConfig, AdapterStateError, CycleRejected, CycleTarget,
+                                             LegAdapter, load_adapter_state, save_adapter_state)
 from hexo_motion.core.promp import fit_weights
 
 N, E = 10, 150
@@ -96,3 +96,43 @@ def test_corrupt_state_is_refused_not_reset(tmp_path):
     with pytest.raises(AdapterStateError, match="no state for legs \\['right'\\]"):
         save_adapter_state(str(path), {"left": a})
         load_adapter_state(str(path), {"left": a, "right": _adapter()})
+
+
+def test_cycle_target_is_an_exponential_average_of_the_cycles():
+    a, b, c = np.full((3, 2), 1.0), np.full((3, 2), 3.0), np.full((3, 2), -1.0)
+    t = CycleTarget(0.5)
+    np.testing.assert_array_equal(t.add(a), a)                              # the first cycle as it is
+    np.testing.assert_allclose(t.add(b), 0.5 * b + 0.5 * a)
+    np.testing.assert_allclose(t.add(c), 0.5 * c + 0.25 * b + 0.25 * a)    # = 0.25 (-1 + 3 + 1) = 0.75
+    paper = CycleTarget(0.0)
+    paper.add(a)
+    np.testing.assert_array_equal(paper.add(b), b)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="target_memory must be in"):
+            AdapterConfig(target_memory=bad)
+
+
+def test_the_update_fits_the_average_target_and_reports_against_the_measured_cycle():
+    """Two cycles 0.1 rad apart on the hip: with memory 0.5 the weights settle on the midpoint."""
+    a = _adapter(seed=5, target_memory=0.5, iterations_per_cycle=60)
+    first = np.column_stack([HIP, KNEE])
+    second = first + np.array([0.1, 0.0])
+    a.update_on_resampled(first)
+    res = a.update_on_resampled(second)
+    mid = a.joint_costs(a.weights, 0.5 * (first + second))
+    assert mid[0] < 0.01, mid                        # the hip sits on the average ...
+    assert abs(res.cost_after[0] - 0.05) < 0.01      # ... so it is ~0.05 rad from the cycle it reports on
+    np.testing.assert_allclose(res.cost_after, a.joint_costs(a.weights, second), rtol=1e-12)
+
+
+def test_a_corrupt_target_in_the_state_is_refused(tmp_path):
+    a = _adapter()
+    a.update_on_resampled(_wearer_cycle(0))
+    path = tmp_path / "state.json"
+    save_adapter_state(str(path), {"left": a})
+    doc = json.loads(path.read_text())
+    assert np.asarray(doc["legs"]["left"]["target"]).shape == (E, 2)
+    doc["legs"]["left"]["target"] = [[0.0, 1.0]] * 3
+    path.write_text(json.dumps(doc))
+    with pytest.raises(AdapterStateError, match="target of leg left has shape \\(3, 2\\)"):
+        load_adapter_state(str(path), {"left": _adapter()})

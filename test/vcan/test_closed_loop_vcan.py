@@ -51,7 +51,9 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     # The bridge stamps frames with its /clock at receive (SocketCAN kernel stamps are wall time);
     # in the VM that clock lags in bursts, so samples come coarser than on a real bus: allow
     # 0.2 s gaps in a cycle here (the host tests keep the 50 ms default).
-    spawn(["pibb_adapter", *_ros({**sim_time, "model_file": str(model), "max_gap": 0.2,
+    # target_memory 0 (the paper's rule: the target is the cycle just walked), so that each update
+    # provably does not worsen the fit to the cycle it reports on (asserted below).
+    spawn(["pibb_adapter", *_ros({**sim_time, "model_file": str(model), "max_gap": 0.2, "target_memory": 0.0,
                                   "state_file": str(tmp_path / "state.json")})], name="pibb_adapter")
 
     ctx = rclpy.context.Context()

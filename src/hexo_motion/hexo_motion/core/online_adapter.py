@@ -40,6 +40,20 @@ Decisions (the paper is silent):
   (left/right leg, of 10):  1x1 0/0,  5x1 1/0,  10x1 3/1,  10x4 1/2,  20x1 8/6,  20x4 10/10,
   50x4 10/10. Every setting reached the paper's after-adaptation RMSE; 20 x 4 is the cheapest
   that converges by the 3rd cycle everywhere. `iterations_per_cycle: 1` is the paper's setting.
+* `target_memory` m = 0.5: the desired trajectory of an update is not the last cycle alone but
+  an average over recent cycles, target_c = (1 - m) q^d_c + m target_(c-1) (the paper: m = 0, the
+  last cycle). Why: a person's steps differ by their own variability, and fitting each single
+  step chases it: the next step differs again. For independent step-to-step scatter the average
+  has (1 - m) / (1 + m) = 1/3 of its variance; a real change of gait still reaches the target
+  within 2-3 cycles (weight 0.875 after three). Measured (same runs as above, median R):
+  real NONAN walks (LOSO), after-adaptation R hip/knee, young 0.021/0.030 -> 0.020/0.025, middle
+  0.024/0.028 -> 0.019/0.020; mean R over cycles 2.. -15 %; convergence cycle unchanged (2nd),
+  all 10 units still converge by the 3rd cycle; the phase-averaged units (identical repeated
+  cycles) are unchanged. Simulator's new wearers, mean R over cycles 2..: short_light 0.025 ->
+  0.021, older_unstable 0.100 -> 0.095, speed_changes 0.031 -> 0.028 (m = 0.3: in between;
+  m = 0.7: later cycles slightly better, the unstable wearer's cycles 2-4 worse, 0.158 vs 0.123).
+  R_before and R_after are still reported against the measured cycle (Eq. 14: what the wearer
+  did); the optimizer's cost is against the target.
 * Converged: the update's relative improvement (R_before - R_after) / R_before was below
   `converged_improvement` for `converged_patience` consecutive updates (the weights already fit the
   wearer's new cycles about as well as one update can make them).
@@ -83,6 +97,7 @@ class AdapterConfig:
     max_cycle: float = 3.0                  # s
     max_gap: float = 0.05                   # s between consecutive samples
     min_samples: int = 20
+    target_memory: float = 0.5              # weight of earlier cycles in the update's target (0 = paper)
     converged_improvement: float = 0.05
     converged_patience: int = 2
     pibb: PIBBConfig = field(default_factory=lambda: PIBBConfig(num_rollouts=50, exploration="adapt",
@@ -97,6 +112,8 @@ class AdapterConfig:
             raise ValueError(f"need 0 < min_cycle < max_cycle, got {self.min_cycle}, {self.max_cycle}")
         if not self.exploration_scale > 0:
             raise ValueError("exploration_scale must be positive")
+        if not 0.0 <= self.target_memory < 1.0:
+            raise ValueError(f"target_memory must be in [0, 1), got {self.target_memory}")
 
 
 @dataclass
@@ -140,6 +157,27 @@ def validate_cycle(times, q, config: AdapterConfig, t_start: float, t_end: float
         raise CycleRejected("sample times are not strictly increasing")
 
 
+class CycleTarget:
+    """The desired trajectory of the next update: an exponential average of resampled cycles.
+
+    target <- (1 - memory) * cycle + memory * target; the first cycle is taken as it is.
+    memory = 0 is the paper's rule (the last cycle only)."""
+
+    def __init__(self, memory: float = 0.0):
+        if not 0.0 <= memory < 1.0:
+            raise ValueError(f"target memory must be in [0, 1), got {memory}")
+        self.memory = float(memory)
+        self.value: np.ndarray | None = None
+
+    def add(self, cycle: np.ndarray) -> np.ndarray:
+        cycle = np.asarray(cycle, dtype=float)
+        if self.value is None or self.value.shape != cycle.shape or self.memory == 0.0:
+            self.value = cycle.copy()
+        else:
+            self.value = (1.0 - self.memory) * cycle + self.memory * self.value
+        return self.value
+
+
 class LegAdapter:
     """PI^BB on the weights of one leg's joints (stacked joint by joint, N per joint)."""
 
@@ -156,6 +194,7 @@ class LegAdapter:
         self.cycle_index = 0
         self._updates = 0
         self.history: list[dict] = []
+        self.target = CycleTarget(self.config.target_memory)
         self._phi = basis.values(np.arange(self.config.num_steps) / self.config.num_steps)   # (E, N)
 
     @property
@@ -177,24 +216,31 @@ class LegAdapter:
         return trajectory_rmse(self.trajectories(weights), desired.T, axis=-1)
 
     def update_on_resampled(self, desired: np.ndarray, cycle_index: int | None = None) -> AdaptationResult:
-        """One (or `iterations_per_cycle`) PI^BB update against a cycle resampled to (E, J)."""
+        """One (or `iterations_per_cycle`) PI^BB update for a measured cycle resampled to (E, J).
+
+        The optimizer's target is CycleTarget's average of this and earlier cycles; the reported
+        R before/after are against this measured cycle."""
         desired = np.asarray(desired, dtype=float)
         E, J = self.config.num_steps, len(self.joint_names)
         if desired.shape != (E, J):
             raise CycleRejected(f"resampled cycle has shape {desired.shape}, expected ({E}, {J})")
         start = time.perf_counter()
         before = self.joint_costs(self.optimizer.mean, desired)
-        target = desired.T[None]                                  # (1, J, E)
+        goal = self.target.add(desired)
+        goal_before = self.joint_costs(self.optimizer.mean, goal)
+        target = goal.T[None]                                     # (1, J, E)
         for _ in range(self.config.iterations_per_cycle):
             eps, candidates = self.optimizer.ask()
             err = self.trajectories(candidates) - target          # (K, J, E)
             self.optimizer.tell(np.einsum("kje,kje->k", err, err))
         after = self.joint_costs(self.optimizer.mean, desired)
+        goal_after = self.joint_costs(self.optimizer.mean, goal)
         elapsed = time.perf_counter() - start
         self._updates += 1
         self.cycle_index = self.cycle_index + 1 if cycle_index is None else cycle_index
-        improvement = float((np.sqrt(np.mean(before ** 2)) - np.sqrt(np.mean(after ** 2)))
-                            / max(np.sqrt(np.mean(before ** 2)), 1e-12))
+        # Converged = the update no longer improves the fit to its own target.
+        improvement = float((np.sqrt(np.mean(goal_before ** 2)) - np.sqrt(np.mean(goal_after ** 2)))
+                            / max(np.sqrt(np.mean(goal_before ** 2)), 1e-12))
         self.history.append({"cycle": self.cycle_index, "before": before.tolist(), "after": after.tolist(),
                              "improvement": improvement})
         recent = self.history[-self.config.converged_patience:]
@@ -216,7 +262,8 @@ class LegAdapter:
     def state_dict(self) -> dict:
         return {"leg": self.leg, "joint_names": self.joint_names, "num_basis": self.basis.num_basis,
                 "width": self.basis.width, "cycle_index": self.cycle_index, "updates": self._updates,
-                "optimizer": self.optimizer.state_dict(include_rng=True), "history": self.history[-50:]}
+                "optimizer": self.optimizer.state_dict(include_rng=True), "history": self.history[-50:],
+                "target": None if self.target.value is None else self.target.value.tolist()}
 
     def load_state_dict(self, state: dict) -> None:
         if state.get("joint_names") != self.joint_names or state.get("num_basis") != self.basis.num_basis:
@@ -229,7 +276,18 @@ class LegAdapter:
             raise AdapterStateError(f"optimizer state of leg {self.leg}: {err}") from None
         if opt.dim != self.optimizer.dim:
             raise AdapterStateError(f"optimizer state of leg {self.leg} has {opt.dim} weights, expected {self.optimizer.dim}")
+        target = state.get("target")
+        if target is not None:
+            try:
+                target = np.asarray(target, dtype=float)
+            except (ValueError, TypeError):
+                raise AdapterStateError(f"target of leg {self.leg} is not a numeric array") from None
+            shape = (self.config.num_steps, len(self.joint_names))
+            if target.shape != shape or not np.all(np.isfinite(target)):
+                raise AdapterStateError(f"target of leg {self.leg} has shape {target.shape} or non-finite values, "
+                                        f"expected finite {shape}")
         self.optimizer = opt
+        self.target.value = target
         self.cycle_index = int(state.get("cycle_index", 0))
         self._updates = int(state.get("updates", 0))
         self.history = list(state.get("history", []))

@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from ..core.tracking_metrics import DEFINITIONS, per_cycle_rmse, series_summary
+from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, per_cycle_rmse, series_summary
 from .processes import NodeProcess, native_vcan, ros_env
 
 TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
@@ -121,12 +121,13 @@ def _series(bag: pathlib.Path):
     """Arrays the report needs from a test walk's bag."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
-    ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, gt_t, gt_rate = ([] for _ in range(11))
+    (ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, ph_t, ph_rate, ph_z,
+     w_t, w_q) = ([] for _ in range(14))
 
     def sec(stamp):
         return stamp.sec + stamp.nanosec * 1e-9
     for m in reader.messages(["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation",
-                              "/hexo/gait_phase"]):
+                              "/hexo/gait_phase", "/hexo/sim/ground_truth"]):
         msg = reader.deserialize(m)
         if m.topic == "/hexo/reference":
             names = list(msg.joint_names)
@@ -146,12 +147,18 @@ def _series(bag: pathlib.Path):
             if msg.leg == "left" and not first_before:
                 first_before.append([msg.cost_before[list(msg.joint_names).index(j)] for j in LEFT])
         elif m.topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
-            gt_t.append(sec(msg.header.stamp))
-            gt_rate.append(msg.phase_rate)
+            ph_t.append(sec(msg.header.stamp))
+            ph_rate.append(msg.phase_rate)
+            ph_z.append(msg.phase)
+        elif m.topic == "/hexo/sim/ground_truth":
+            names = list(msg.joint_names)
+            w_t.append(sec(msg.header.stamp))
+            w_q.append([msg.wearer_position[names.index(j)] for j in LEFT])
     return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, ref_hold=ref_hold,
                                                         js_t=js_t, js_q=js_q, js_e=js_e,
                                                         strikes=strikes, updates=updates, first_before=first_before,
-                                                        phase_t=gt_t, phase_rate=gt_rate).items()}
+                                                        phase_t=ph_t, phase_rate=ph_rate, phase=ph_z,
+                                                        wearer_t=w_t, wearer_q=w_q).items()}
 
 
 def analyse(bag: pathlib.Path) -> dict:
@@ -181,6 +188,49 @@ def analyse(bag: pathlib.Path) -> dict:
             "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
             "updates": int(s["updates"].size), "held_fraction": float(1.0 - tracking.mean()),
             "series": s, "strikes": strikes}
+
+
+def without_adaptation(result: dict, model) -> dict:
+    """The same steps with and without adaptation, judged against the wearer's OWN motion.
+
+    `before` alone cannot say whether adaptation helped: for a wearer who changes speed, later
+    cycles are harder than the first one for any reference. So each cycle is scored twice: the
+    reference actually sent (adapted) and the offline model's mean at the generator's own phase
+    estimate (never adapted). Both against the motion the wearer produces on their own (the
+    simulator's `wearer_position`), not the encoder: in assist mode the exoskeleton pulls the
+    joint toward whichever reference it is sent (q = q_w + alpha (r - q_w)), which would favour
+    the one that was sent. In zero-force mode (the demo) the two agree up to encoder counts."""
+    s = result["series"]
+    if s["wearer_t"].size < 2 or s["phase_t"].size < 2:
+        raise RuntimeError("the walk has no simulator ground truth or no gait phase to compare against")
+    idx = [model.joint_index(j) for j in LEFT]
+    prior_q = np.asarray(model.mean_trajectory(np.mod(s["phase"], 1.0)))[:, idx]
+    tracking = s["ref_hold"] == 0      # held samples are left out of both, as in analyse()
+    near = np.clip(np.searchsorted(s["ref_t"], s["wearer_t"]), 0, s["ref_t"].size - 1)
+    keep = tracking[near]
+    w_t, w_q = s["wearer_t"][keep], s["wearer_q"][keep]
+    adapted = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], w_t, w_q, result["strikes"])
+    prior = per_cycle_rmse(s["phase_t"], prior_q, w_t, w_q, result["strikes"])
+    both = ~np.isnan(adapted).any(axis=1) & ~np.isnan(prior).any(axis=1)
+    adapted, prior = adapted[both], prior[both]
+
+    def med(r, last=None):
+        return np.median(r if last is None else r[-last:], axis=0).tolist() if r.size else [np.nan] * len(LEFT)
+    return {"cycles": int(both.sum()), "adapted_last": med(adapted, AFTER_WINDOW), "prior_last": med(prior, AFTER_WINDOW),
+            "adapted_all": med(adapted), "prior_all": med(prior),
+            "cycles_better": (adapted < prior).sum(axis=0).tolist(),
+            "per_cycle_adapted": adapted.tolist(), "per_cycle_prior": prior.tolist()}
+
+
+def without_adaptation_table(rows: list[tuple[str, dict]]) -> str:
+    lines = ["| subject | cycles | adapted, last 5 | offline model, last 5 | adapted, all | offline model, all | "
+             "cycles where adapted is better (hip/knee) |", "|---|---|---|---|---|---|---|"]
+    for subject, c in rows:
+        a5, p5, aa, pa = c["adapted_last"], c["prior_last"], c["adapted_all"], c["prior_all"]
+        lines.append(f"| {subject} | {c['cycles']} | {a5[0]:.3f}/{a5[1]:.3f} | {p5[0]:.3f}/{p5[1]:.3f} | "
+                     f"{aa[0]:.3f}/{aa[1]:.3f} | {pa[0]:.3f}/{pa[1]:.3f} | "
+                     f"{c['cycles_better'][0]}/{c['cycles_better'][1]} of {c['cycles']} |")
+    return "\n".join(lines)
 
 
 def analyse_torque(bag: pathlib.Path) -> dict:
@@ -243,6 +293,65 @@ def plot_adaptation(result: dict, path: pathlib.Path, title: str, speed: bool = 
     plt.close(fig)
 
 
+def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_bag, header: str) -> str:
+    """Table 3, the same steps without adaptation, the black-box table and the figures, from the
+    recorded bags (so `--reanalyse` gives the numbers of a finished run again)."""
+    from ..core import promp_io
+    model = promp_io.load(model_path)
+    rows, results, cf_rows = [], {}, []
+    for (subj, note), bag in zip(TEST_SUBJECTS, test_bags):
+        res = analyse(bag)
+        cf = without_adaptation(res, model)
+        rows.append((subj, note, res))
+        cf_rows.append((subj, cf))
+        results[subj] = {k: v for k, v in res.items() if k not in ("series", "strikes")}
+        results[subj]["without_adaptation"] = cf
+    plot_adaptation(rows[0][2], out / "fig8_adaptation.png", f"Adaptation, {rows[0][0]} (cf. paper Fig. 8)")
+    plot_adaptation(rows[2][2], out / "fig9_speed_change.png", f"Speed changes, {rows[2][0]} (cf. paper Fig. 9)",
+                    speed=True)
+    defs = "\n".join(f"- {k}: {v}" for k, v in DEFINITIONS.items())
+    defs += ("\n- reference held: share of reference samples the generator held because its phase input was "
+             "stale (> 100 ms); they are left out of R")
+    text = (f"# HEXO closed-loop demo\n\n{header}\n\n{table3(rows)}\n\nDefinitions:\n{defs}\n\n"
+            "Paper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, 0.065/0.089, 0.057/0.061 rad; "
+            "convergence at the 3rd-5th cycle.\n\n"
+            "## The same steps without adaptation (left hip/knee R, rad, against the wearer's own motion)\n\n"
+            f"{without_adaptation_table(cf_rows)}\n\n"
+            "Both references are scored against the motion the simulated wearer produces on their own "
+            "(ground truth), because the exoskeleton pulls the measured joint toward whichever reference "
+            "it is sent; the offline model is evaluated at the generator's own phase estimate.\n")
+    if torque_bag is not None:
+        subj = TEST_SUBJECTS[0][0]
+        t = analyse_torque(torque_bag)
+        results["interaction_torque_" + subj] = t
+        text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}, {t['cycles']} cycles\n\n"
+                 f"| | first 4 cycles | last 4 cycles |\n|---|---|---|\n"
+                 f"| RMS interaction torque hip/knee (Nm) | {t['torque_first'][0]:.2f}/{t['torque_first'][1]:.2f} | "
+                 f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
+                 f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
+                 f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
+                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12 "
+                 "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
+                 "against the recorded cycle.\n")
+    (out / "results.md").write_text(text)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return text
+
+
+def _reanalyse(out: pathlib.Path) -> int:
+    model_path = out / "model.json"
+    test_bags = [out / "bags" / f"test_{i + 1}_{subj}" for i, (subj, _) in enumerate(TEST_SUBJECTS)]
+    missing = [str(p) for p in [model_path, *test_bags] if not p.exists()]
+    if missing:
+        _say(f"hexo-demo --reanalyse: {out} is not a finished demo run; missing: {', '.join(missing)}")
+        return 2
+    torque = out / "bags" / f"torque_{TEST_SUBJECTS[0][0]}"
+    text = report(out, model_path, test_bags, torque if torque.exists() else None,
+                  f"Re-analysed from the bags in {out / 'bags'}; left leg (as in the paper).")
+    _say(text)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hexo-demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/demo", help="output folder (bags, plots, report)")
@@ -254,8 +363,12 @@ def main(argv=None) -> int:
     ap.add_argument("--torque-seconds", type=float, default=40.0,
                     help="walk of the black-box (interaction-torque cost) demonstration; 0 skips it")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--reanalyse", action="store_true",
+                    help="walk nothing: recompute the report and figures from the bags and model of a finished run in --out")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out).resolve()
+    if args.reanalyse:
+        return _reanalyse(out)
     out.mkdir(parents=True, exist_ok=True)
     env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200))
     if native_vcan():
@@ -276,48 +389,25 @@ def main(argv=None) -> int:
     _say("\n[2/3] Learning the ProMP offline from the training bags")
     from ..core import promp_io
     from ..offline.learn import learn_from_bags, plot_model
-    model, report = learn_from_bags([str(b) for b in train_bags],
-                                    progress=lambda i, n, name: _progress("learning", i, n))
+    model, learn_report = learn_from_bags([str(b) for b in train_bags],
+                                          progress=lambda i, n, name: _progress("learning", i, n))
     model_path = out / "model.json"
     promp_io.save(model, model_path)
-    _say(report.format())
-    plot_model(model, report.demos, out / "fig7_learned_promp.png", "ProMP learned from the training bags (cf. paper Fig. 7)")
+    _say(learn_report.format())
+    plot_model(model, learn_report.demos, out / "fig7_learned_promp.png",
+               "ProMP learned from the training bags (cf. paper Fig. 7)")
 
     _say("\n[3/3] New subjects walk with the ProMP generator and the PI^BB adapter online")
-    rows, results = [], {}
-    for i, (subj, note) in enumerate(TEST_SUBJECTS):
-        bag = walk.run(f"test_{i + 1}_{subj}", subj, args.test_seconds, args.seed + 10 + i, model=model_path)
-        res = analyse(bag)
-        rows.append((subj, note, res))
-        results[subj] = {k: v for k, v in res.items() if k not in ("series", "strikes")}
-    plot_adaptation(rows[0][2], out / "fig8_adaptation.png", f"Adaptation, {rows[0][0]} (cf. paper Fig. 8)")
-    plot_adaptation(rows[2][2], out / "fig9_speed_change.png", f"Speed changes, {rows[2][0]} (cf. paper Fig. 9)",
-                    speed=True)
-    table = table3(rows)
-    defs = "\n".join(f"- {k}: {v}" for k, v in DEFINITIONS.items())
-    defs += ("\n- reference held: share of reference samples the generator held because its phase input was "
-             "stale (> 100 ms); they are left out of R")
-    text = (f"# HEXO closed-loop demo\n\nLeft leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.\n\n"
-            f"{table}\n\nDefinitions:\n{defs}\n\nPaper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, "
-            f"0.065/0.089, 0.057/0.061 rad; convergence at the 3rd-5th cycle.\n")
+    test_bags = [walk.run(f"test_{i + 1}_{subj}", subj, args.test_seconds, args.seed + 10 + i, model=model_path)
+                 for i, (subj, _) in enumerate(TEST_SUBJECTS)]
+    torque_bag = None
     if args.torque_seconds > 0:
         _say("\n[+] The black-box case: PI^BB on the measured interaction torque, one executed rollout per cycle")
         subj = TEST_SUBJECTS[0][0]
-        bag = walk.run(f"torque_{subj}", subj, args.torque_seconds, args.seed + 20, model=model_path,
-                       adapter_params={"cost_mode": "interaction_torque"})
-        t = analyse_torque(bag)
-        results["interaction_torque_" + subj] = t
-        text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}, {t['cycles']} cycles\n\n"
-                 f"| | first 4 cycles | last 4 cycles |\n|---|---|---|\n"
-                 f"| RMS interaction torque hip/knee (Nm) | {t['torque_first'][0]:.2f}/{t['torque_first'][1]:.2f} | "
-                 f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
-                 f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
-                 f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
-                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12 "
-                 "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
-                 "against the recorded cycle.\n")
-    (out / "results.md").write_text(text)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+        torque_bag = walk.run(f"torque_{subj}", subj, args.torque_seconds, args.seed + 20, model=model_path,
+                              adapter_params={"cost_mode": "interaction_torque"})
+    text = report(out, model_path, test_bags, torque_bag,
+                  f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.")
     _say("\n" + text)
     _say(f"bags: {out / 'bags'}   plots: {out}/fig*.png   report: {out / 'results.md'}")
     return 0

@@ -77,6 +77,7 @@ class PibbAdapterNode(Node):
             ("num_steps", 150),
             ("iterations_per_cycle", 20),
             ("exploration_scale", 4.0),
+            ("target_memory", 0.5),
             ("seed", 0),
             ("max_gap", 0.05),
             ("torque.update_every", 4),
@@ -94,6 +95,7 @@ class PibbAdapterNode(Node):
         n = self.model.num_basis
         self.config = AdapterConfig(num_steps=par["num_steps"], iterations_per_cycle=par["iterations_per_cycle"],
                                     exploration_scale=par["exploration_scale"], max_gap=par["max_gap"],
+                                    target_memory=par["target_memory"],
                                     pibb=PIBBConfig(num_rollouts=par["num_rollouts"], exploration="adapt",
                                                     adaptation_rate=0.5, covariance_floor=1e-6))
         self.adapters: dict[str, LegAdapter] = {}

@@ -107,6 +107,8 @@ def _adapter_args(p):
                    "(default: AdapterConfig's, as the node)")
     p.add_argument("--exploration-scale", type=float, default=None, help="scale of the exploration covariance "
                    "(default: AdapterConfig's)")
+    p.add_argument("--target-memory", type=float, default=None, help="weight of earlier cycles in each update's "
+                   "target, 0 = the paper's last cycle only (default: AdapterConfig's)")
     p.add_argument("--seed", type=int, default=0, help="RNG seed (the node's `seed` parameter)")
 
 
@@ -120,6 +122,8 @@ def _config(a):
         cfg = replace(cfg, iterations_per_cycle=a.iterations)
     if a.exploration_scale is not None:
         cfg = replace(cfg, exploration_scale=a.exploration_scale)
+    if a.target_memory is not None:
+        cfg = replace(cfg, target_memory=a.target_memory)
     return cfg
 
 

@@ -44,7 +44,7 @@ import time
 
 import numpy as np
 
-from ..core.online_adapter import AdapterConfig, CycleRejected, LegAdapter
+from ..core.online_adapter import AdapterConfig, CycleRejected, CycleTarget, LegAdapter
 from ..core.pi2 import PI2, PI2Config
 from ..core.policies import DMPPolicy, TrackingTask
 from ..core.costs import trajectory_rmse
@@ -85,13 +85,15 @@ class DmpBaseline:
         if mean_cycle.shape[0] != target_e:
             mean_cycle = resample_cycle(mean_cycle, target_e)
         self.config = config
+        self.target = CycleTarget(config.target_memory)
         self.policy = DMPPolicy.from_trajectory(mean_cycle.T, num_basis=num_basis)
         self.opt = PI2(self.policy.initial_parameters, weight_cov, self.policy.basis_values,
                        PI2Config(num_rollouts=config.pibb.num_rollouts), rng=rng)
 
     def update_on_resampled(self, desired: np.ndarray):
-        task = TrackingTask(desired.T)
+        """The same target as the ProMP adapter's (CycleTarget); R against the measured cycle."""
         start = time.perf_counter()
+        task = TrackingTask(self.target.add(desired).T)
         before = trajectory_rmse(self.policy.trajectory(self.opt.mean), desired.T)
         for _ in range(self.config.iterations_per_cycle):
             _eps, cand = self.opt.ask()
@@ -159,6 +161,7 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
     return {"bag": walk.name, "subject": walk.subject, "custom_data": walk.custom_data, "event_source": source,
             "seed": seed, "config": {"num_steps": config.num_steps, "iterations_per_cycle": config.iterations_per_cycle,
                                      "exploration_scale": config.exploration_scale,
+                                     "target_memory": config.target_memory,
                                      "num_rollouts": config.pibb.num_rollouts},
             "definitions": DEFINITIONS, "legs": legs_out}
 

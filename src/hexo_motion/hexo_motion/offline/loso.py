@@ -173,7 +173,8 @@ def run_loso(walks: list, config: AdapterConfig | None = None, seed: int = 0, ba
             progress(n + 1, len(units), unit)
     return {"units": out_units, "walks": out_walks,
             "config": {"iterations_per_cycle": config.iterations_per_cycle,
-                       "exploration_scale": config.exploration_scale, "num_rollouts": config.pibb.num_rollouts,
+                       "exploration_scale": config.exploration_scale, "target_memory": config.target_memory,
+                       "num_rollouts": config.pibb.num_rollouts,
                        "num_steps": config.num_steps, "seed": seed},
             "definitions": ev.DEFINITIONS}
 
@@ -182,7 +183,8 @@ def format_loso(result: dict, leg: str = "L", details: bool = True) -> str:
     cfg = result["config"]
     lines = [f"Leave-one-subject-out, {leg} leg (the paper shows the left leg), "
              f"AdapterConfig(iterations_per_cycle={cfg['iterations_per_cycle']}, "
-             f"exploration_scale={cfg['exploration_scale']}), K={cfg['num_rollouts']}, E={cfg['num_steps']}, "
+             f"exploration_scale={cfg['exploration_scale']}, target_memory={cfg.get('target_memory')}), "
+             f"K={cfg['num_rollouts']}, E={cfg['num_steps']}, "
              f"seed {cfg['seed']}.", "",
              ev.TABLE_HEADER.replace("| subject |", "| held-out unit |").replace("| cycles |", "| walks |")
              + " unlike the training set |",
