@@ -76,3 +76,9 @@ def test_bad_model_file(good, tmp_path, capsys):
     bad.write_text('{"format": "something else"}')
     assert eval_main(["--model", str(bad), str(bag)]) == EXIT_INPUT_ERROR
     assert "not a ProMP model file" in capsys.readouterr().err
+
+
+def test_out_of_range_adapter_option_is_named(good, capsys):
+    _root, bag, model = good
+    assert eval_main(["--model", str(model), "--target-memory", "1.5", str(bag)]) == EXIT_INPUT_ERROR
+    assert "target_memory must be in [0, 1), got 1.5" in capsys.readouterr().err

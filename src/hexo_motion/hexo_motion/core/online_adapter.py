@@ -45,13 +45,15 @@ Decisions (the paper is silent):
   last cycle). Why: a person's steps differ by their own variability, and fitting each single
   step chases it: the next step differs again. For independent step-to-step scatter the average
   has (1 - m) / (1 + m) = 1/3 of its variance; a real change of gait still reaches the target
-  within 2-3 cycles (weight 0.875 after three). Measured (same runs as above, median R):
-  real NONAN walks (LOSO), after-adaptation R hip/knee, young 0.021/0.030 -> 0.020/0.025, middle
-  0.024/0.028 -> 0.019/0.020; mean R over cycles 2.. -15 %; convergence cycle unchanged (2nd),
-  all 10 units still converge by the 3rd cycle; the phase-averaged units (identical repeated
-  cycles) are unchanged. Simulator's new wearers, mean R over cycles 2..: short_light 0.025 ->
-  0.021, older_unstable 0.100 -> 0.095, speed_changes 0.031 -> 0.028 (m = 0.3: in between;
-  m = 0.7: later cycles slightly better, the unstable wearer's cycles 2-4 worse, 0.158 vs 0.123).
+  within 2-3 cycles (weight 0.875 after three). Measured, m = 0 -> 0.5:
+  real NONAN walks (`hexo-eval loso`, left leg), after-adaptation R hip/knee, young 0.021/0.030
+  -> 0.020/0.025, middle-aged 0.024/0.028 -> 0.019/0.020; mean R over cycles 2.. -15 %; the
+  convergence cycle unchanged (2nd), all 10 units still converge by the 3rd cycle; the
+  phase-averaged units (one cycle repeated) do not change. The simulator's new wearers (the
+  demo's recorded walks replayed through hexo-eval's code, both legs, 3 seeds, mean of hip and
+  knee R over cycles 2..): short_light 0.025 -> 0.021, older_unstable 0.100 -> 0.095,
+  speed_changes 0.031 -> 0.028 (the model alone: 0.100, 0.100, 0.042). m = 0.3 lies in between;
+  m = 0.7 is slightly better late but worse early (older_unstable cycles 2-4: 0.158 vs 0.123).
   R_before and R_after are still reported against the measured cycle (Eq. 14: what the wearer
   did); the optimizer's cost is against the target.
 * Converged: the update's relative improvement (R_before - R_after) / R_before was below
