@@ -9,7 +9,10 @@ core.torque_adapter (cost_mode "interaction_torque", the black-box case):
        /hexo/adaptation    hexo_msgs/AdaptationReport (R before/after, K, E, update time, converged)
        /diagnostics        refused cycles with their reasons, updates, state file
 
-The state (weights, exploration covariance, update count, RNG) is written atomically to
+`target_memory` (default 0.5; 0 = the paper's last-cycle target) averages recent cycles into
+each update's target (why: core/online_adapter.py).
+
+The state (weights, exploration covariance, update target, update count, RNG) is written atomically to
 `state_file` after every update and restored on start (`resume`, default true). A corrupt state
 file stops the node with a clear error instead of silently restarting the adaptation.
 """
