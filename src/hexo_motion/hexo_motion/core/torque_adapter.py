@@ -14,6 +14,27 @@ Reusing the earlier rollouts (Stulp & Sigaud's "reuse" of evaluated samples) mak
 more than `update_every` costs without walking more cycles; the eliteness weighting is scale free,
 so the rollouts of slightly different means can share one update. The first cycle executes the
 unperturbed mean so its cost is the baseline.
+
+Credit assignment (`credit`), a decision the paper does not face (its costs are computed, not
+walked):
+
+* "total": one scalar S_c per rollout, one set of probabilities for all weights (plain PI^BB).
+* "per_basis" (default): the torque sensors measure each joint at every instant, and the
+  reference of joint j at phase z depends on weight w_ji in proportion to the basis activation
+  phi_i(z). So each weight is judged by the torque of ITS joint where ITS basis is active:
+
+      S_c,ji = sum_t a_i(z_t) tau_j(t)^2,   a_i(z_t) = phi_i(z_t) / sum_t phi_i(z_t)
+      w_ji  <- w_ji + sum_k P_k,ji eps_k,ji,   P_k,ji = eliteness of S_k,ji over the rollouts
+
+  This is PI^2's time-local weighting (cost-to-go per step, projected through the basis
+  activations) applied to the measured per-joint torque; it turns one 20-dimensional search
+  into 20 nearly independent one-dimensional ones judged by local evidence. Measured on a
+  synthetic wearer (stiffness 60/45 Nm/rad, +-4 % stride amplitude, 1 % phase jitter, 0.15 Nm
+  sensor noise, start 0.8 x the wearer + offset; 40 walked cycles, an update every 4 reusing 12,
+  20 seeds, median RMS torque of the resulting mean, hip/knee Nm):
+      exploration sd 0.02 rad:  total 3.50/7.91 -> 3.56/7.55    per_basis -> 2.05/7.12
+      exploration sd 0.03 rad:  total           -> 3.52/7.14    per_basis -> 1.21/6.36
+      exploration sd 0.05 rad:  total           -> 3.43/6.24    per_basis -> 0.75/4.27
 """
 from __future__ import annotations
 
@@ -25,6 +46,9 @@ import numpy as np
 from .pibb import cost_probabilities
 
 
+CREDITS = ("per_basis", "total")
+
+
 @dataclass
 class TorqueAdapterConfig:
     update_every: int = 4            # cycles (rollouts) between mean updates
@@ -33,24 +57,35 @@ class TorqueAdapterConfig:
     eliteness: float = 10.0
     covariance_decay: float = 0.95   # Sigma <- d^2 Sigma per update, floored
     covariance_floor: float = 1e-6
+    credit: str = "per_basis"        # "per_basis" | "total" (module docstring)
 
     def __post_init__(self):
         if self.update_every < 2 or self.reuse < self.update_every:
             raise ValueError("need update_every >= 2 and reuse >= update_every")
+        if self.credit not in CREDITS:
+            raise ValueError(f"credit must be one of {CREDITS}, got {self.credit!r}")
 
 
 @dataclass
 class TorqueRollout:
     weights: np.ndarray
-    cost: float
+    cost: float                      # S_c (Nm^2)
+    local: np.ndarray | None = None  # (J, N) S_c,ji for per-basis credit
 
 
 class TorqueCostAdapter:
     """One leg; call `next_weights()` at each heel strike after `record_cost()` for the cycle walked."""
 
-    def __init__(self, mean, exploration_cov, config: TorqueAdapterConfig | None = None, rng=None):
+    def __init__(self, mean, exploration_cov, config: TorqueAdapterConfig | None = None, rng=None,
+                 basis=None):
         self.config = config or TorqueAdapterConfig()
         self.mean = np.array(mean, dtype=float).reshape(-1)
+        self.basis = basis                          # VonMisesBasis of the weights (per-basis credit)
+        if self.config.credit == "per_basis":
+            if basis is None:
+                raise ValueError("per-basis credit needs the weights' basis (basis=...)")
+            if self.mean.size % basis.num_basis:
+                raise ValueError(f"{self.mean.size} weights are not a whole number of joints x {basis.num_basis} basis")
         self.cov = (np.asarray(exploration_cov, dtype=float) * self.config.exploration_scale
                     + self.config.covariance_floor * np.eye(self.mean.size))
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -67,18 +102,49 @@ class TorqueCostAdapter:
             raise ValueError("interaction torques of the cycle are empty or not finite")
         return float(np.mean(np.sum(t.reshape(t.shape[0], -1) ** 2, axis=1)))
 
+    def local_costs(self, phase, torques) -> np.ndarray:
+        """(J, N) S_ji: joint j's squared torque averaged with basis i's activation over the cycle."""
+        z = np.asarray(phase, dtype=float).reshape(-1)
+        t = np.asarray(torques, dtype=float).reshape(z.size, -1)
+        act = self.basis.values(np.mod(z, 1.0))                  # (T, N)
+        act = act / np.maximum(act.sum(axis=0), 1e-300)
+        return (t ** 2).T @ act
+
+    def record_cycle(self, phase, torques) -> bool:
+        """Score the cycle walked with `executing` from its samples: phase z_t in [0, 1) and the
+        leg's interaction torques (T, J). Returns True when the mean was updated."""
+        z = np.asarray(phase, dtype=float).reshape(-1)
+        t = np.asarray(torques, dtype=float)
+        if t.ndim != 2 or t.shape[0] != z.size:
+            raise ValueError(f"torques of shape {t.shape} do not match {z.size} phase samples")
+        if not np.all(np.isfinite(z)):
+            raise ValueError("phase of the cycle is not finite")
+        cost = self.cycle_cost(t)
+        local = self.local_costs(z, t) if self.basis is not None else None
+        return self._record(TorqueRollout(self.executing.copy(), cost, local))
+
     def record_cost(self, cost: float) -> bool:
-        """Score the cycle walked with `executing`; returns True when the mean was updated."""
+        """Score the cycle walked with `executing` by its total cost alone ("total" credit only)."""
         if not np.isfinite(cost):
             raise ValueError(f"cycle cost must be finite, got {cost}")
-        self.rollouts.append(TorqueRollout(self.executing.copy(), float(cost)))
+        if self.config.credit != "total":
+            raise ValueError("per-basis credit needs the cycle's phase and torques: use record_cycle()")
+        return self._record(TorqueRollout(self.executing.copy(), float(cost)))
+
+    def _record(self, rollout: TorqueRollout) -> bool:
+        self.rollouts.append(rollout)
         self.cycles += 1
         if self.cycles % self.config.update_every or len(self.rollouts) < 2:
             return False
-        costs = np.array([r.cost for r in self.rollouts])
-        eps = np.stack([r.weights for r in self.rollouts]) - self.mean
-        p = cost_probabilities(costs, "eliteness", self.config.eliteness)
-        self.mean = self.mean + p @ eps
+        eps = np.stack([r.weights for r in self.rollouts]) - self.mean      # (R, J*N)
+        h = self.config.eliteness
+        if self.config.credit == "total":
+            p = cost_probabilities(np.array([r.cost for r in self.rollouts]), "eliteness", h)
+            self.mean = self.mean + p @ eps
+        else:
+            local = np.stack([r.local for r in self.rollouts]).reshape(len(self.rollouts), -1)   # (R, J*N)
+            p = np.column_stack([cost_probabilities(local[:, d], "eliteness", h) for d in range(local.shape[1])])
+            self.mean = self.mean + np.sum(p * eps, axis=0)
         # Decay toward the floor: d^2 Sigma + (1 - d^2) floor I stays >= floor once Sigma is.
         d2 = self.config.covariance_decay ** 2
         self.cov = d2 * self.cov + (1.0 - d2) * self.config.covariance_floor * np.eye(self.mean.size)

@@ -330,7 +330,8 @@ def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_
                  f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
                  f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
                  f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
-                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12 "
+                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12, "
+                 "each weight judged by its joint's torque where its basis is active "
                  "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
                  "against the recorded cycle.\n")
     (out / "results.md").write_text(text)

@@ -36,7 +36,11 @@ def main(argv=None) -> int:
     # (the graph's nodes run with use_sim_time). The bridge keeps those frame stamps.
     bridge = CanBridgeNode(parameter_overrides=[
         Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
-        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel")])
+        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel"),
+        # The watchdog counts wall time (as it must on a real bus). Slowed down, 100 ms of
+        # simulated time last 0.1/rate s: keep the real timeout in simulated time, or a busy
+        # moment of this process latches a safe stop that the simulated drives would not need.
+        Parameter("watchdog_timeout", value=0.1 / args.rate if 0 < args.rate < 1 else 0.1)])
     sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
                    "mode": args.mode, "duration": args.duration, "real_time": False,
                    "rate": args.rate, "publish_clock": True,

@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 from hexo_msgs.msg import AdaptationReport, GaitEvent, ProMPWeights
 
 from ..core import promp_io
+from ..core.cycles import phase_from_times
 from ..core.online_adapter import (AdapterConfig, CycleRejected, LegAdapter, load_adapter_state,
                                    save_adapter_state, validate_cycle)
 from ..core.pibb import PIBBConfig
@@ -85,6 +86,7 @@ class PibbAdapterNode(Node):
             ("max_gap", 0.05),
             ("torque.update_every", 4),
             ("torque.reuse", 12),
+            ("torque.credit", "per_basis"),
         ])
         par = {x.name: x.value for x in p}
         if not par["model_file"]:
@@ -116,8 +118,8 @@ class PibbAdapterNode(Node):
             self.adapters[leg] = LegAdapter(leg, names, self.model.basis, mean, cov, self.config,
                                             rng=np.random.default_rng(seed))
             self.torque[leg] = TorqueCostAdapter(mean, cov, TorqueAdapterConfig(
-                update_every=par["torque.update_every"], reuse=par["torque.reuse"]),
-                rng=np.random.default_rng(seed.spawn(1)[0]))
+                update_every=par["torque.update_every"], reuse=par["torque.reuse"], credit=par["torque.credit"]),
+                rng=np.random.default_rng(seed.spawn(1)[0]), basis=self.model.basis)
             self.leg_joints[leg] = names
             self.leg_index[leg] = idx
         self.resumed = False
@@ -215,6 +217,7 @@ class PibbAdapterNode(Node):
         adapter = self.torque[leg]
         try:
             validate_cycle(t, e, self.config, t0, t1)
+            z = phase_from_times(t, t0, t1)
             cost = TorqueCostAdapter.cycle_cost(e)
         except (CycleRejected, ValueError) as why:
             self.counters["cycles_refused"] += 1
@@ -222,7 +225,7 @@ class PibbAdapterNode(Node):
             self.get_logger().warn(f"refused {self.last_refusal}")
             return
         start = time.perf_counter()
-        updated = adapter.record_cost(cost)
+        updated = adapter.record_cycle(z, e)
         executing = adapter.next_weights()
         elapsed = time.perf_counter() - start
         self.counters["updates"] += int(updated)
