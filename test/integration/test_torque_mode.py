@@ -1,0 +1,41 @@
+"""The black-box cost mode live: pibb_adapter with cost_mode interaction_torque in the closed loop.
+
+The demo's Walk (recorder, gait phase, generator, adapter, simulator + bridge, operator) on a
+short walk: one perturbed rollout executed per cycle, scored by the torque the simulated drives
+report, a mean update every 4 cycles (per-basis credit, the default)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+UPDATE_EVERY = 4
+
+
+def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, training_model, tmp_path):
+    from hexo_motion.bag.reader import BagReader
+    from hexo_motion.demo.run import Walk, analyse_torque
+
+    walk = Walk(tmp_path, domain_env, "virtual", 0.5)
+    bag = walk.run("torque", "new_short_light", 20.0, 21, model=training_model,
+                   adapter_params={"cost_mode": "interaction_torque", "torque.update_every": UPDATE_EVERY})
+    reader = BagReader(bag)
+    reports, weights = {"left": [], "right": []}, {"left": [], "right": []}
+    for m in reader.messages(["/hexo/adaptation", "/hexo/promp_weights"]):
+        msg = reader.deserialize(m)
+        (reports if m.topic == "/hexo/adaptation" else weights)[msg.leg].append(msg)
+    log = (tmp_path / "logs" / "torque" / "pibb_adapter.log").read_text()
+    for leg in ("left", "right"):
+        r = reports[leg]
+        assert len(r) >= 2 * UPDATE_EVERY, f"{leg}: {len(r)} reports\n{log[-2000:]}"
+        assert all(x.num_rollouts == 1 for x in r)                      # one walked rollout per cycle
+        assert r[-1].update_index == len(r) // UPDATE_EVERY            # a mean update every 4 cycles
+        # Every report comes with new weights to execute, each a different perturbation.
+        executed = np.array([w.mean for w in weights[leg]])
+        assert len(executed) == len(r)
+        assert np.all(np.linalg.norm(np.diff(executed, axis=0), axis=1) > 0)
+    # The drives were live: the rollouts were felt as interaction torque, cycle after cycle.
+    t = analyse_torque(bag)
+    torque = np.asarray(t["per_cycle_torque"])
+    assert np.mean(np.nanmax(torque, axis=1) > 0.5) >= 0.5, np.round(torque, 2)
