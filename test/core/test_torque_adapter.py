@@ -90,3 +90,47 @@ def test_first_cycle_is_the_unperturbed_mean_and_config_is_checked():
     total = TorqueCostAdapter(np.ones(4), np.eye(4), TorqueAdapterConfig(credit="total"))
     with pytest.raises(ValueError, match="finite"):
         total.record_cost(float("nan"))
+
+
+def test_state_round_trip_continues_exactly_and_bad_states_are_refused(tmp_path):
+    from hexo_motion.core.online_adapter import (AdapterStateError, LegAdapter, load_adapter_state,
+                                                 save_adapter_state)
+    from hexo_motion.core.torque_adapter import TorqueStateError
+
+    a, _ = _learn("per_basis", cycles=10)
+    leg = LegAdapter("left", ["left_hip", "left_knee"], BASIS, a.mean, np.eye(2 * N))
+    path = tmp_path / "state.json"
+    save_adapter_state(str(path), {"left": leg}, torque={"left": a})
+    fresh = TorqueCostAdapter(np.zeros(2 * N), np.eye(2 * N), rng=99, basis=BASIS)
+    load_adapter_state(str(path), {"left": leg}, torque={"left": fresh})
+    np.testing.assert_array_equal(fresh.mean, a.mean)
+    np.testing.assert_array_equal(fresh.executing, a.executing)
+    assert (fresh.cycles, fresh.updates, len(fresh.rollouts)) == (a.cycles, a.updates, len(a.rollouts))
+    # Same rollouts and RNG: the next cycles and updates are bit-identical.
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    for _ in range(4):
+        a.record_cycle(Z, _walk_cycle(a.executing, rng_a))
+        fresh.record_cycle(Z, _walk_cycle(fresh.executing, rng_b))
+        np.testing.assert_array_equal(a.next_weights(), fresh.next_weights())
+    np.testing.assert_array_equal(a.mean, fresh.mean)
+    # A file without black-box state (written in tracking mode) leaves the adapter as it is.
+    save_adapter_state(str(path), {"left": leg})
+    untouched = TorqueCostAdapter(np.zeros(2 * N), np.eye(2 * N), rng=99, basis=BASIS)
+    load_adapter_state(str(path), {"left": leg}, torque={"left": untouched})
+    assert untouched.cycles == 0
+    # Wrong size, wrong credit rule, non-finite values: refused with the reason.
+    state = a.state_dict()
+    small = TorqueCostAdapter(np.zeros(N), np.eye(N), rng=0, basis=BASIS)
+    with pytest.raises(TorqueStateError, match="another number of weights"):
+        small.load_state_dict(state)
+    total = TorqueCostAdapter(np.zeros(2 * N), np.eye(2 * N), TorqueAdapterConfig(credit="total"))
+    with pytest.raises(TorqueStateError, match="credit 'per_basis'"):
+        total.load_state_dict(state)
+    state["mean"][0] = float("nan")
+    with pytest.raises(TorqueStateError, match="non-finite"):
+        fresh.load_state_dict(state)
+    save_adapter_state(str(path), {"left": leg}, torque={"left": a})
+    text = path.read_text().replace('"credit": "per_basis"', '"credit": "total"')
+    path.write_text(text)
+    with pytest.raises(AdapterStateError, match="leg left: black-box adapter state uses credit 'total'"):
+        load_adapter_state(str(path), {"left": leg}, torque={"left": fresh})

@@ -5,6 +5,9 @@ short walk: one perturbed rollout executed per cycle, scored by the torque the s
 report, a mean update every 4 cycles (per-basis credit, the default)."""
 from __future__ import annotations
 
+import json
+import time
+
 import numpy as np
 import pytest
 
@@ -15,6 +18,7 @@ UPDATE_EVERY = 4
 
 def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, training_model, tmp_path):
     from hexo_motion.bag.reader import BagReader
+    from hexo_motion.demo.processes import NodeProcess
     from hexo_motion.demo.run import Walk, analyse_torque
 
     walk = Walk(tmp_path, domain_env, "virtual", 0.5)
@@ -39,3 +43,20 @@ def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, trai
     t = analyse_torque(bag)
     torque = np.asarray(t["per_cycle_torque"])
     assert np.mean(np.nanmax(torque, axis=1) > 0.5) >= 0.5, np.round(torque, 2)
+
+    # The black-box state was persisted after every cycle; a restarted adapter continues from it.
+    state_file = tmp_path / "state" / "torque.json"
+    saved = json.loads(state_file.read_text())["torque"]
+    assert {leg: saved[leg]["updates"] for leg in ("left", "right")} == \
+        {leg: reports[leg][-1].update_index for leg in ("left", "right")}
+    again = NodeProcess.node("hexo_motion", "pibb_adapter", tmp_path / "logs" / "resume", domain_env, params={
+        "model_file": str(training_model), "state_file": str(state_file), "cost_mode": "interaction_torque"})
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and "resumed from" not in again.log_path.read_text():
+            time.sleep(0.2)
+        text = again.log_path.read_text()
+    finally:
+        again.stop()
+    counts = ", ".join(f"{leg} {saved[leg]['updates']} updates" for leg in ("left", "right"))
+    assert f"resumed from {state_file}: {counts}" in text, text

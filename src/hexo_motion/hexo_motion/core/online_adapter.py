@@ -295,10 +295,14 @@ class LegAdapter:
         self.history = list(state.get("history", []))
 
 
-def save_adapter_state(path: str, adapters: dict[str, LegAdapter], extra: dict | None = None) -> None:
-    """Write every leg's state atomically (temp file in the same folder, fsync, rename)."""
+def save_adapter_state(path: str, adapters: dict[str, LegAdapter], extra: dict | None = None,
+                       torque: dict | None = None) -> None:
+    """Write every leg's state atomically (temp file in the same folder, fsync, rename).
+    `torque`: the legs' black-box adapters (core.torque_adapter), kept under their own key."""
     doc = {"format": STATE_FORMAT, "version": STATE_VERSION, "saved_at": time.time(),
            "legs": {leg: a.state_dict() for leg, a in adapters.items()}, "extra": extra or {}}
+    if torque:
+        doc["torque"] = {leg: t.state_dict() for leg, t in torque.items()}
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".adapter-state-", dir=folder)
@@ -314,8 +318,10 @@ def save_adapter_state(path: str, adapters: dict[str, LegAdapter], extra: dict |
         raise
 
 
-def load_adapter_state(path: str, adapters: dict[str, LegAdapter]) -> dict:
-    """Restore every leg from `path`; a corrupt or mismatching file raises AdapterStateError."""
+def load_adapter_state(path: str, adapters: dict[str, LegAdapter], torque: dict | None = None) -> dict:
+    """Restore every leg from `path`; a corrupt or mismatching file raises AdapterStateError.
+    `torque` adapters are restored when the file has their state (a file written in tracking
+    mode has none: they then start from the model)."""
     try:
         with open(path) as fh:
             doc = json.load(fh)
@@ -336,6 +342,13 @@ def load_adapter_state(path: str, adapters: dict[str, LegAdapter]) -> dict:
             raise AdapterStateError(f"{path}: {err}") from None
         if not np.all(np.isfinite(adapter.optimizer.mean)):
             raise AdapterStateError(f"{path}: leg {leg} weights are not finite")
+    saved = doc.get("torque") or {}
+    for leg, t in (torque or {}).items():
+        if leg in saved:
+            try:
+                t.load_state_dict(saved[leg])
+            except ValueError as err:
+                raise AdapterStateError(f"{path}: leg {leg}: {err}") from None
     return doc.get("extra", {})
 
 

@@ -46,6 +46,10 @@ import numpy as np
 from .pibb import cost_probabilities
 
 
+class TorqueStateError(ValueError):
+    """A persisted black-box adapter state that cannot be trusted (names the problem)."""
+
+
 CREDITS = ("per_basis", "total")
 
 
@@ -150,6 +154,55 @@ class TorqueCostAdapter:
         self.cov = d2 * self.cov + (1.0 - d2) * self.config.covariance_floor * np.eye(self.mean.size)
         self.updates += 1
         return True
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly: mean, exploration, the rollouts kept for reuse,
+        the weights being executed, the counters and the RNG."""
+        return {"mean": self.mean.tolist(), "cov": self.cov.tolist(), "executing": self.executing.tolist(),
+                "cycles": self.cycles, "updates": self.updates, "credit": self.config.credit,
+                "rollouts": [{"weights": r.weights.tolist(), "cost": r.cost,
+                              "local": None if r.local is None else r.local.tolist()} for r in self.rollouts],
+                "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()`; a state for another size, credit rule or with non-finite values
+        raises TorqueStateError and changes nothing."""
+        d = self.mean.size
+        try:
+            mean = np.asarray(state["mean"], dtype=float)
+            cov = np.asarray(state["cov"], dtype=float)
+            executing = np.asarray(state["executing"], dtype=float)
+            rollouts = [TorqueRollout(np.asarray(r["weights"], dtype=float), float(r["cost"]),
+                                      None if r.get("local") is None else np.asarray(r["local"], dtype=float))
+                        for r in state["rollouts"]]
+            cycles, updates, credit = int(state["cycles"]), int(state["updates"]), state["credit"]
+            rng_state = state["rng"]
+        except (KeyError, TypeError, ValueError) as err:
+            raise TorqueStateError(f"black-box adapter state is incomplete or malformed ({err!r})") from None
+        if credit != self.config.credit:
+            raise TorqueStateError(f"black-box adapter state uses credit {credit!r}, this adapter {self.config.credit!r}")
+        if mean.shape != (d,) or cov.shape != (d, d) or executing.shape != (d,) \
+                or any(r.weights.shape != (d,) for r in rollouts):
+            raise TorqueStateError(f"black-box adapter state is for another number of weights (expected {d})")
+        values = [mean, cov, executing] + [r.weights for r in rollouts] + [r.local for r in rollouts if r.local is not None]
+        if not all(np.all(np.isfinite(v)) for v in values) or not all(np.isfinite(r.cost) for r in rollouts):
+            raise TorqueStateError("black-box adapter state has non-finite values")
+        if self.config.credit == "per_basis" and any(r.local is None for r in rollouts):
+            raise TorqueStateError("black-box adapter state lacks the per-basis costs of its rollouts")
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise TorqueStateError("black-box adapter state has an exploration covariance that is not "
+                                   "positive definite") from None
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = rng_state
+        except (TypeError, ValueError, KeyError) as err:
+            raise TorqueStateError(f"black-box adapter state has an unusable RNG state ({err!r})") from None
+        self.mean, self.cov, self.executing, self.rng = mean, cov, executing, rng
+        self.rollouts = deque(rollouts[-self.config.reuse:], maxlen=self.config.reuse)
+        self.cycles, self.updates = cycles, updates
 
     def next_weights(self) -> np.ndarray:
         """The perturbed weights to execute during the next cycle."""

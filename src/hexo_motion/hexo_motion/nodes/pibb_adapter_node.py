@@ -12,7 +12,8 @@ core.torque_adapter (cost_mode "interaction_torque", the black-box case):
 `target_memory` (default 0.5; 0 = the paper's last-cycle target) averages recent cycles into
 each update's target (why: core/online_adapter.py).
 
-The state (weights, exploration covariance, update target, update count, RNG) is written atomically to
+The state (weights, exploration covariance, update target, update count, RNG; in the black-box
+mode also its rollouts and the weights being executed) is written atomically to
 `state_file` after every update and restored on start (`resume`, default true). A corrupt state
 file stops the node with a clear error instead of silently restarting the adaptation.
 """
@@ -124,10 +125,12 @@ class PibbAdapterNode(Node):
             self.leg_index[leg] = idx
         self.resumed = False
         if self.state_file and par["resume"] and os.path.exists(self.state_file):
-            load_adapter_state(self.state_file, self.adapters)        # raises AdapterStateError
+            load_adapter_state(self.state_file, self.adapters,               # raises AdapterStateError
+                               self.torque if self.cost_mode == "interaction_torque" else None)
             self.resumed = True
+            counts = self.torque if self.cost_mode == "interaction_torque" else self.adapters
             self.get_logger().info(f"resumed from {self.state_file}: " + ", ".join(
-                f"{leg} {a.updates} updates" for leg, a in self.adapters.items()))
+                f"{leg} {a.updates} updates" for leg, a in counts.items()))
         self.buffers = {leg: _LegBuffer() for leg in self.adapters}
         self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0,
                          "samples_out_of_order": 0}
@@ -141,7 +144,8 @@ class PibbAdapterNode(Node):
         self.create_timer(1.0, self.on_diagnostics)
         if self.resumed:
             for leg in self.adapters:              # make the generator use the resumed weights
-                self.publish_weights(leg, self.adapters[leg].weights)
+                self.publish_weights(leg, self.torque[leg].executing if self.cost_mode == "interaction_torque"
+                                     else self.adapters[leg].weights)
 
     # ------------------------------------------------------------------ inputs
     def on_joints(self, msg: JointState) -> None:
@@ -233,6 +237,7 @@ class PibbAdapterNode(Node):
         rms = np.full(len(self.leg_joints[leg]), np.sqrt(cost / max(1, len(self.leg_joints[leg]))))
         self.publish_report(leg, adapter.updates, cycle_index, rms, rms, elapsed, False, 1, t.size,
                             float(self.model.mahalanobis(self._full(leg, adapter.mean))))
+        self.persist()
 
     def _full(self, leg: str, leg_weights: np.ndarray) -> np.ndarray:
         """The model's full weight vector with this leg's blocks replaced (others at their means)."""
@@ -252,7 +257,7 @@ class PibbAdapterNode(Node):
         msg.num_basis = self.model.num_basis
         msg.basis_width = float(self.model.basis.width)
         msg.mean = np.asarray(weights, dtype=float).tolist()
-        msg.update_count = self.adapters[leg].updates
+        msg.update_count = (self.torque if self.cost_mode == "interaction_torque" else self.adapters)[leg].updates
         msg.version = self.version
         self.pub_w.publish(msg)
 
@@ -271,7 +276,8 @@ class PibbAdapterNode(Node):
 
     def persist(self) -> None:
         if self.state_file:
-            save_adapter_state(self.state_file, self.adapters, extra={"model_file": self.get_parameter("model_file").value})
+            save_adapter_state(self.state_file, self.adapters, extra={"model_file": self.get_parameter("model_file").value},
+                               torque=self.torque if self.cost_mode == "interaction_torque" else None)
 
     def on_diagnostics(self) -> None:
         level = DiagnosticStatus.WARN if self.counters["cycles_refused"] else DiagnosticStatus.OK
