@@ -1,5 +1,8 @@
 # ROS 2 parameters of the HEXO motion graph (ros2 run ... --ros-args --params-file config/hexo_motion.yaml,
 # or the launch file src/hexo_motion/launch/hexo_graph.launch.py). Angles rad, times s.
+# On the command line a node's entries here win over a plain `-p name:=value` (rcl: node-specific
+# beats wildcard): override them as `-p <node>:<name>:=value`, e.g. -p pibb_adapter:cost_mode:=interaction_torque.
+# model_file and state_file are per run and therefore not set here: pass -p model_file:=... .
 /**:
   ros__parameters:
     use_sim_time: false
@@ -22,7 +25,7 @@ gait_phase:
 
 promp_generator:
   ros__parameters:
-    model_file: ""              # ProMP model from hexo-learn (required)
+    # model_file: (required, per run) ProMP model from hexo-learn
     rate: 500.0                 # Hz
     blend_phase: 0.1            # fraction of a cycle over which hand-overs are blended
     stale_timeout: 0.1          # s without phase -> hold the last safe reference
@@ -34,8 +37,8 @@ promp_generator:
 
 pibb_adapter:
   ros__parameters:
-    model_file: ""
-    state_file: ""              # persisted adaptation (atomic JSON); "" = not persisted
+    # model_file: (required, per run) ProMP model from hexo-learn
+    # state_file: (per run) persisted adaptation, atomic JSON; unset = not persisted
     resume: true
     cost_mode: tracking         # tracking (paper Eq. 13-14) | interaction_torque (black box)
     num_rollouts: 50            # K
@@ -44,3 +47,7 @@ pibb_adapter:
     exploration_scale: 4.0         # x the leg block of the learned ProMP covariance
     target_memory: 0.5             # weight of earlier cycles in each update's target (paper: 0)
     seed: 0
+    # cost_mode interaction_torque (black box, core/torque_adapter.py):
+    torque.update_every: 4         # walked rollouts (cycles) between mean updates
+    torque.reuse: 12               # most recent rollouts each update uses
+    torque.credit: per_basis       # per_basis (each weight by its joint's local torque) | total (plain PI^BB)

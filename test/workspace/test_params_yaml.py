@@ -19,3 +19,38 @@ def test_every_yaml_parameter_is_declared_by_its_node():
         assert params, f"no parameters for {node}"
         unknown = sorted(set(params) - declared)
         assert not unknown, f"{node}: config/hexo_motion.yaml sets undeclared parameters {unknown}"
+
+
+def test_per_run_parameters_are_left_to_the_command_line():
+    """A node's entry in a params file beats a plain `-p name:=value` (rcl: node-specific over
+    wildcard), so `--params-file hexo_motion.yaml -p model_file:=m.json` would silently keep
+    the file's value: the per-run parameters must not be in the file."""
+    doc = yaml.safe_load((REPO / "config" / "hexo_motion.yaml").read_text())
+    for node in NODES:
+        params = doc[node]["ros__parameters"]
+        assert not {"model_file", "state_file"} & set(params), f"{node} sets a per-run parameter"
+
+
+def test_a_node_takes_the_params_file_and_a_model_from_the_command_line(tmp_path):
+    import os
+    import time
+
+    import pytest
+    pytest.importorskip("rclpy")
+    from hexo_live_model import training_model_file
+    from hexo_motion.demo.processes import NodeProcess, ros_env
+
+    model = training_model_file(tmp_path)
+    env = ros_env(domain_id=os.getpid() % 50 + 150)
+    proc = NodeProcess.node("hexo_motion", "pibb_adapter", tmp_path, env,
+                            params={"model_file": str(model), "pibb_adapter:cost_mode": "interaction_torque"},
+                            args=["--ros-args", "--params-file", str(REPO / "config" / "hexo_motion.yaml")])
+    try:
+        deadline = time.monotonic() + 20.0
+        while proc.alive() and time.monotonic() < deadline and "PI^BB adapter:" not in proc.log_path.read_text():
+            time.sleep(0.2)
+        text = proc.log_path.read_text()
+        assert proc.alive(), text
+    finally:
+        proc.stop()
+    assert "PI^BB adapter: cost_mode interaction_torque" in text, text

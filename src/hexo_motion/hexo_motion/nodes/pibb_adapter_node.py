@@ -142,6 +142,12 @@ class PibbAdapterNode(Node):
         self.create_subscription(JointState, par["joint_states_topic"], self.on_joints, sensor_qos())
         self.create_subscription(GaitEvent, par["events_topic"], self.on_event, RELIABLE)
         self.create_timer(1.0, self.on_diagnostics)
+        self.get_logger().info(
+            f"PI^BB adapter: cost_mode {self.cost_mode}, model {par['model_file']}, "
+            f"state {self.state_file or '(not persisted)'}, K={par['num_rollouts']}, E={par['num_steps']}, "
+            + (f"update every {par['torque.update_every']} cycles, credit {par['torque.credit']}"
+               if self.cost_mode == "interaction_torque" else
+               f"{par['iterations_per_cycle']} iterations/cycle, target_memory {par['target_memory']}"))
         if self.resumed:
             for leg in self.adapters:              # make the generator use the resumed weights
                 self.publish_weights(leg, self.torque[leg].executing if self.cost_mode == "interaction_torque"
