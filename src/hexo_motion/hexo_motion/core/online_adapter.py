@@ -173,7 +173,7 @@ class CycleTarget:
 
     def add(self, cycle: np.ndarray) -> np.ndarray:
         cycle = np.asarray(cycle, dtype=float)
-        if self.value is None or self.value.shape != cycle.shape or self.memory == 0.0:
+        if self.value is None:
             self.value = cycle.copy()
         else:
             self.value = (1.0 - self.memory) * cycle + self.memory * self.value

@@ -161,6 +161,13 @@ def _series(bag: pathlib.Path):
                                                         wearer_t=w_t, wearer_q=w_q).items()}
 
 
+def _not_held(s: dict, times):
+    """(references not held, samples at `times` whose nearest reference was not held)."""
+    tracking = s["ref_hold"] == 0
+    near = np.clip(np.searchsorted(s["ref_t"], times), 0, s["ref_t"].size - 1)
+    return tracking, tracking[near]
+
+
 def analyse(bag: pathlib.Path) -> dict:
     """Table-3 numbers of one adapted walk (left leg, as the paper shows).
 
@@ -176,9 +183,7 @@ def analyse(bag: pathlib.Path) -> dict:
     # Samples where the generator HELD (its phase input was stale: on a busy machine the Python
     # graph sometimes lags the simulator by > 100 ms) say nothing about the adaptation; they are
     # left out of R and counted instead.
-    tracking = s["ref_hold"] == 0
-    near = np.clip(np.searchsorted(s["ref_t"], s["js_t"]), 0, s["ref_t"].size - 1)
-    keep = tracking[near]
+    tracking, keep = _not_held(s, s["js_t"])
     live = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], s["js_t"][keep], s["js_q"][keep], strikes)
     r = np.vstack([s["first_before"][:1], live])
     joints = [series_summary(r[:, j]) for j in range(r.shape[1])]
@@ -205,9 +210,7 @@ def without_adaptation(result: dict, model) -> dict:
         raise RuntimeError("the walk has no simulator ground truth or no gait phase to compare against")
     idx = [model.joint_index(j) for j in LEFT]
     prior_q = np.asarray(model.mean_trajectory(np.mod(s["phase"], 1.0)))[:, idx]
-    tracking = s["ref_hold"] == 0      # held samples are left out of both, as in analyse()
-    near = np.clip(np.searchsorted(s["ref_t"], s["wearer_t"]), 0, s["ref_t"].size - 1)
-    keep = tracking[near]
+    tracking, keep = _not_held(s, s["wearer_t"])     # held samples are left out of both
     w_t, w_q = s["wearer_t"][keep], s["wearer_q"][keep]
     adapted = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], w_t, w_q, result["strikes"])
     prior = per_cycle_rmse(s["phase_t"], prior_q, w_t, w_q, result["strikes"])

@@ -123,14 +123,15 @@ class PibbAdapterNode(Node):
                 rng=np.random.default_rng(seed.spawn(1)[0]), basis=self.model.basis)
             self.leg_joints[leg] = names
             self.leg_index[leg] = idx
+        self.black_box = self.cost_mode == "interaction_torque"
+        self.active = self.torque if self.black_box else self.adapters   # the adapters that update
         self.resumed = False
         if self.state_file and par["resume"] and os.path.exists(self.state_file):
             load_adapter_state(self.state_file, self.adapters,               # raises AdapterStateError
-                               self.torque if self.cost_mode == "interaction_torque" else None)
+                               self.torque if self.black_box else None)
             self.resumed = True
-            counts = self.torque if self.cost_mode == "interaction_torque" else self.adapters
             self.get_logger().info(f"resumed from {self.state_file}: " + ", ".join(
-                f"{leg} {a.updates} updates" for leg, a in counts.items()))
+                f"{leg} {a.updates} updates" for leg, a in self.active.items()))
         self.buffers = {leg: _LegBuffer() for leg in self.adapters}
         self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0,
                          "samples_out_of_order": 0}
@@ -146,11 +147,11 @@ class PibbAdapterNode(Node):
             f"PI^BB adapter: cost_mode {self.cost_mode}, model {par['model_file']}, "
             f"state {self.state_file or '(not persisted)'}, K={par['num_rollouts']}, E={par['num_steps']}, "
             + (f"update every {par['torque.update_every']} cycles, credit {par['torque.credit']}"
-               if self.cost_mode == "interaction_torque" else
+               if self.black_box else
                f"{par['iterations_per_cycle']} iterations/cycle, target_memory {par['target_memory']}"))
         if self.resumed:
             for leg in self.adapters:              # make the generator use the resumed weights
-                self.publish_weights(leg, self.torque[leg].executing if self.cost_mode == "interaction_torque"
+                self.publish_weights(leg, self.torque[leg].executing if self.black_box
                                      else self.adapters[leg].weights)
 
     # ------------------------------------------------------------------ inputs
@@ -206,7 +207,7 @@ class PibbAdapterNode(Node):
     # ------------------------------------------------------------------ the update
     def _finish_cycle(self, leg, t, q, e, t0, t1, cycle_index) -> None:
         adapter = self.adapters[leg]
-        if self.cost_mode == "interaction_torque":
+        if self.black_box:
             self._torque_cycle(leg, e, t, t0, t1, cycle_index)
             return
         try:
@@ -263,7 +264,7 @@ class PibbAdapterNode(Node):
         msg.num_basis = self.model.num_basis
         msg.basis_width = float(self.model.basis.width)
         msg.mean = np.asarray(weights, dtype=float).tolist()
-        msg.update_count = (self.torque if self.cost_mode == "interaction_torque" else self.adapters)[leg].updates
+        msg.update_count = self.active[leg].updates
         msg.version = self.version
         self.pub_w.publish(msg)
 
@@ -283,7 +284,7 @@ class PibbAdapterNode(Node):
     def persist(self) -> None:
         if self.state_file:
             save_adapter_state(self.state_file, self.adapters, extra={"model_file": self.get_parameter("model_file").value},
-                               torque=self.torque if self.cost_mode == "interaction_torque" else None)
+                               torque=self.torque if self.black_box else None)
 
     def on_diagnostics(self) -> None:
         level = DiagnosticStatus.WARN if self.counters["cycles_refused"] else DiagnosticStatus.OK
