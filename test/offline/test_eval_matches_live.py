@@ -240,7 +240,10 @@ def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
           f"live updates {len(live_ends)}")
     assert miss.size >= 0.7 * live_ends.size, "the recording lost shoe samples around most strikes"
     assert miss.max() <= 1e-3, np.round(miss * 1e3, 3)
-    assert len(rows) + lost.sum() >= len(live_ends)
+    # Cycles the evaluation refused because the RECORDING lost joint samples ("gap", as in
+    # _in_step) were adapted live from the node's own complete buffer: counted, not a failure.
+    gaps = [r for r in legs["rejected"] if "gap" in r["reason"]]
+    assert len(rows) + lost.sum() + len(gaps) >= len(live_ends), legs["rejected"]
 
 
 @pytest.mark.parametrize("leg", ["L", "R"])
