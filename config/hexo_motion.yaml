@@ -6,6 +6,17 @@
 /**:
   ros__parameters:
     use_sim_time: false
+    # THE motion envelope of every commanded joint position, by joint name (hexo_common/joint_limits.py).
+    # Enforced twice: on the generator's reference and, independently, in the CAN bridge right before a
+    # command frame is encoded. Per sample: position in [min, max], |dq| <= velocity_max * dt,
+    # |d2q| <= acceleration_max * dt^2. The bridge refuses to start when a limit is wider than the DBC
+    # range of its command signal. Measured need (docs/decisions.md, "Motion envelope"): real walkers
+    # reach 5.0 rad/s / 136 rad/s^2 at the hip and 8.2 rad/s / 131 rad/s^2 at the knee.
+    joint_limits:
+      left_hip:   {position_min: -0.5,  position_max: 1.2, velocity_max: 6.0,  acceleration_max: 200.0}
+      left_knee:  {position_min: -0.05, position_max: 1.6, velocity_max: 10.0, acceleration_max: 300.0}
+      right_hip:  {position_min: -0.5,  position_max: 1.2, velocity_max: 6.0,  acceleration_max: 200.0}
+      right_knee: {position_min: -0.05, position_max: 1.6, velocity_max: 10.0, acceleration_max: 300.0}
 
 gait_phase:
   ros__parameters:
@@ -30,10 +41,7 @@ promp_generator:
     blend_phase: 0.1            # fraction of a cycle over which hand-overs are blended
     stale_timeout: 0.1          # s without phase -> hold the last safe reference
     trust_radius: 5.0           # trust region: Mahalanobis distance <= trust_radius * sqrt(weights per leg)
-    # Joint order: left_hip, left_knee, right_hip, right_knee (flexion positive).
-    limits.position_min: [-0.5, -0.05, -0.5, -0.05]
-    limits.position_max: [1.2, 1.6, 1.2, 1.6]
-    limits.velocity_max: [6.0, 10.0, 6.0, 10.0]
+    # joint limits: the /** section's joint_limits (by joint name)
 
 pibb_adapter:
   ros__parameters:

@@ -30,3 +30,6 @@ float64[] position_sigma
 
 # OK, HOLD or LIMITED (constants above).
 uint8 status
+
+# Authentication (hexo_common/signing.py): receivers reject unsigned, forged and replayed references.
+Signature signature

@@ -25,3 +25,6 @@ uint32 update_count
 
 # Monotonic version of this weight set (increments on every published change).
 uint64 version
+
+# Authentication (hexo_common/signing.py): the generator rejects unsigned, forged and replayed weights.
+Signature signature

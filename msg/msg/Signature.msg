@@ -1,0 +1,16 @@
+# Authentication of a message that can move a joint (MAVLink 2 message signing, adapted to DDS).
+# The sender holds the deployment's secret key (hexo-keygen); the receiver recomputes
+#   mac = HMAC-SHA256(key, b"HEXO-SIG-1" | type name | link_id | timestamp | CDR(message with
+#         this field left empty))[:16]
+# and rejects the message when the mac differs (forged or unsigned), or when the timestamp is not
+# strictly greater than the last one accepted from the same link_id (replayed), or lies further
+# in the future than the receiver's tolerance. See hexo_common/signing.py.
+
+# Sender identity (one per publishing process role: generator, adapter, operator console, ...).
+uint8 link_id
+
+# Microseconds since the Unix epoch (wall clock of the signer), strictly increasing per link_id.
+uint64 timestamp
+
+# Truncated HMAC-SHA256 (16 bytes); empty = unsigned.
+uint8[] mac

@@ -1,0 +1,1 @@
+"""Shared, ROS-free pieces of the HEXO stack (nothing here imports rclpy)."""
