@@ -22,6 +22,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "hexo-keygen = hexo_common.keygen:main",
+            "hexo-operator = hexo_common.operator_cli:main",
         ],
     },
 )

@@ -225,13 +225,17 @@ class Signer:
     def sign(self, type_name: str, payload: bytes) -> tuple[int, int, bytes]:
         if not isinstance(type_name, str):
             raise TypeError("type_name must be a str")
-        payload = bytes(payload)
+        if not isinstance(payload, _BYTES_LIKE):
+            raise TypeError("payload must be bytes")
         with self._lock:
             ts = max(self._last + 1, int(self._clock() * 1e6))
             if ts > _UINT64_MAX:
                 raise ValueError("signer timestamp overflowed uint64")
             self._last = ts
         return self.link_id, ts, compute_mac(self._key, type_name, self.link_id, ts, payload)
+
+
+_BYTES_LIKE = (bytes, bytearray, memoryview)
 
 
 def _as_int(v):
@@ -278,18 +282,21 @@ class Verifier:
 
     def check(self, type_name, link_id, timestamp_us, mac, payload):
         try:
-            mac_b = bytes(mac) if mac is not None else b""
+            # An int would be bytes(n) zeros (or a MemoryError): not a mac.
+            mac_b = b"" if mac is None else None if isinstance(mac, int) else bytes(mac)
         except Exception:
+            mac_b = None
+        if mac_b is None:
             return self.reject("forged")
         if len(mac_b) == 0:
             return self.reject("unsigned")
         lid = _as_int(link_id)
         ts = _as_int(timestamp_us)
         if (len(mac_b) != MAC_LEN or lid is None or ts is None or not isinstance(type_name, str)
-                or not (0 <= lid <= 255) or not (0 <= ts <= _UINT64_MAX)):
+                or not isinstance(payload, _BYTES_LIKE) or not (0 <= lid <= 255) or not (0 <= ts <= _UINT64_MAX)):
             return self.reject("forged")
         try:
-            expected = compute_mac(self._key, type_name, lid, ts, bytes(payload))
+            expected = compute_mac(self._key, type_name, lid, ts, payload)
         except Exception:
             return self.reject("forged")
         if not hmac.compare_digest(expected, mac_b):
