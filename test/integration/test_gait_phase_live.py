@@ -2,6 +2,7 @@
 and the phase rate follows a mid-walk speed change within two cycles."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -80,3 +81,188 @@ def test_phase_rate_follows_a_speed_change_within_two_cycles(speed_walk):
     assert checked >= 3
     # The change itself is real: durations differ by more than the tolerance between speeds.
     assert np.ptp(true_dur) > 0.15
+
+
+# ---------------------------------------------------------------------------------------------
+# The node in this process, driven sample by sample on a simulated clock that the test sets: no
+# DDS timing involved, every published phase captured. Input validation and time jumps.
+
+PERIOD, STANCE, RATE = 1.1, 0.6, 200.0      # s, stance fraction, shoe samples per second
+
+
+def _load(t, offset=0.0):
+    """A walking foot's heel and forefoot load (N): a smooth stance hump, 0 in swing."""
+    x = ((t - offset) % PERIOD) / PERIOD
+    if x >= STANCE:
+        return 0.0, 0.0
+    hump = 800.0 * np.sin(np.pi * x / STANCE)
+    return 0.6 * hump, 0.4 * hump
+
+
+class _Capture:
+    def __init__(self):
+        self.msgs = []
+
+    def publish(self, msg):
+        self.msgs.append(msg)
+
+
+@pytest.fixture()
+def phase_node():
+    import rclpy
+    from rclpy.parameter import Parameter
+    from hexo_motion.nodes.gait_phase_node import GaitPhaseNode
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = GaitPhaseNode(context=ctx, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("body_weight", value=750.0),
+        Parameter("left_gyro_topic", value="/test/left_gyro")])
+    node.pub_phase, node.pub_event, node.pub_diag = _Capture(), _Capture(), _Capture()
+    yield node
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def _set_clock(node, t):
+    from rclpy.time import Time
+    node.get_clock().set_ros_time_override(Time(nanoseconds=int(round(t * 1e9))))
+
+
+def _shoes(t, left=None, right=None, stamp=None):
+    from hexo_msgs.msg import ShoeForces
+    from hexo_motion.nodes.ros_util import to_stamp
+    m = ShoeForces()
+    m.header.stamp = to_stamp(t if stamp is None else stamp)
+    m.left_heel, m.left_forefoot = _load(t) if left is None else left
+    m.right_heel, m.right_forefoot = _load(t, PERIOD / 2) if right is None else right
+    return m
+
+
+def _walk(node, t0, t1, clock_offset=0.0):
+    """Feed shoe samples over [t0, t1) with the clock at the sample time (+ offset)."""
+    for t in np.arange(t0, t1, 1.0 / RATE):
+        _set_clock(node, t + clock_offset)
+        node.on_shoes(_shoes(t))
+
+
+def _phases(node, leg="left"):
+    return [m for m in node.pub_phase.msgs if m.leg == leg]
+
+
+def test_walk_gives_a_valid_phase(phase_node):
+    _walk(phase_node, 1.0, 6.0)
+    left = _phases(phase_node)
+    assert left[-1].valid and abs(left[-1].cycle_duration - PERIOD) < 0.02
+    assert phase_node.guard.total == 0 and phase_node.counters["time_jumps"] == 0
+
+
+def test_backward_clock_jump_resets_and_reports_invalid_until_re_established(phase_node):
+    node = phase_node
+    _walk(node, 1.0, 6.0)
+    assert _phases(node)[-1].valid
+    before = len(node.pub_phase.msgs)
+    _set_clock(node, 1.0)                       # a simulator reset: /clock goes back to 1 s
+    assert node.counters["time_jumps"] == 1 and "clock jumped back" in node.last_jump
+    now = node.pub_phase.msgs[before:]
+    assert {m.leg for m in now} == {"left", "right"} and not any(m.valid for m in now)  # said at once
+    _walk(node, 1.0, 7.0)                       # the same walk again from t = 1 s
+    after = _phases(node)[sum(1 for m in node.pub_phase.msgs[:before] if m.leg == "left"):]
+    valid = np.array([m.valid for m in after])
+    stamps = np.array([_t(m.header.stamp) for m in after])
+    assert valid.any(), "the phase was never re-established after the jump"
+    first_valid = stamps[np.argmax(valid)]
+    strikes = [_t(e.event_time) for e in node.pub_event.msgs
+               if e.leg == "left" and e.type == e.HEEL_STRIKE and e.accepted and _t(e.header.stamp) <= 7.0]
+    strikes_after = sorted(s for s in strikes if s >= 1.0)
+    # Invalid until an accepted strike anchored it and a measured cycle calibrated it again.
+    assert len(strikes_after) >= 2 and first_valid >= strikes_after[1] - 1e-6
+    assert valid[stamps > first_valid + 0.01].all()           # and valid from then on
+    # No sample was skipped for being "older" than before the jump.
+    assert node.guard.rejected.get("out_of_order", 0) == 0 and node.guard.total == 0
+
+
+def test_stamp_going_back_without_a_clock_jump_also_resets(phase_node):
+    node = phase_node
+    _walk(node, 1.0, 6.0)
+    _set_clock(node, 6.0)
+    node.on_shoes(_shoes(5.3))                  # 0.7 s behind the last (jump_back 0.5), not stale
+    assert node.counters["time_jumps"] == 1 and "stamp went back" in node.last_jump
+    assert not _phases(node)[-1].valid
+    node.on_shoes(_shoes(5.3))                  # the same stamp again: unchanged, not a jump
+    assert node.counters["time_jumps"] == 1
+
+
+@pytest.mark.parametrize("kind, reason", [
+    ("nan", "non_finite_force"), ("inf", "non_finite_force"), ("negative", "force_out_of_range"),
+    ("huge", "force_out_of_range"), ("zero_stamp", "zero_stamp"), ("future", "future_stamp"),
+    ("stale", "stale_stamp"), ("older", "out_of_order")])
+def test_bad_shoe_samples_are_rejected_by_reason(phase_node, kind, reason):
+    node = phase_node
+    _walk(node, 1.0, 3.0)
+    n_pub = len(node.pub_phase.msgs)
+    _set_clock(node, 3.0)
+    t = 3.0
+    bad = {"nan": dict(left=(math.nan, 10.0), right=(math.nan, 0.0)),
+           "inf": dict(left=(math.inf, 0.0), right=(0.0, -math.inf)),
+           "negative": dict(left=(-500.0, 0.0), right=(0.0, -51.0)),
+           "huge": dict(left=(1e9, 0.0), right=(0.0, 6000.0)),
+           "zero_stamp": dict(stamp=0.0), "future": dict(stamp=3.2), "stale": dict(stamp=1.5),
+           "older": dict(stamp=2.9)}[kind]
+    node.on_shoes(_shoes(t, **bad))
+    assert node.guard.rejected == {reason: 2}, node.guard.rejected     # both feet
+    assert len(node.pub_phase.msgs) == n_pub                           # nothing published from it
+    assert node.counters["time_jumps"] == 0
+    node.on_shoes(_shoes(3.0))                                         # and it goes on
+    assert len(node.pub_phase.msgs) == n_pub + 2
+
+
+def test_no_clock_yet_rejects_everything(phase_node):
+    node = phase_node
+    _set_clock(node, 0.0)
+    node.on_shoes(_shoes(1.0))
+    assert node.guard.rejected == {"no_clock": 2}
+
+
+def test_bad_gyro_samples_are_rejected(phase_node):
+    from sensor_msgs.msg import Imu
+    from hexo_motion.nodes.ros_util import to_stamp
+    node = phase_node
+    _set_clock(node, 2.0)
+    for rate, reason in ((math.nan, "non_finite_gyro"), (math.inf, "non_finite_gyro"), (1e6, "gyro_out_of_range")):
+        m = Imu()
+        m.header.stamp = to_stamp(2.0)
+        m.angular_velocity.y = rate
+        node.on_gyro("left", m)
+        assert node.guard.rejected[reason] >= 1
+    m = Imu()
+    m.header.stamp = to_stamp(2.0)
+    m.angular_velocity.y = 1.0
+    node.on_gyro("left", m)
+    assert len(node.pub_phase.msgs) == 1
+
+
+def test_arbitrary_shoe_messages_never_raise_and_never_give_a_bogus_valid_phase(phase_node):
+    """Hypothesis: any field values (NaN, inf, huge, any stamps), any clock: no exception; a valid
+    phase always has a phase in [0, 1) and a finite positive rate and cycle duration."""
+    from hypothesis import given, settings, strategies as st
+    node = phase_node
+    floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+    stamps = st.tuples(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
+
+    @settings(max_examples=300, deadline=None, derandomize=True)
+    @given(lh=floats, lf=floats, rh=floats, rf=floats, h=stamps, ls=stamps, rs=stamps,
+           clock=st.floats(0.0, 4e9))
+    def one(lh, lf, rh, rf, h, ls, rs, clock):
+        from hexo_msgs.msg import ShoeForces
+        m = ShoeForces(left_heel=lh, left_forefoot=lf, right_heel=rh, right_forefoot=rf)
+        m.header.stamp.sec, m.header.stamp.nanosec = h[0], h[1] % 1_000_000_000
+        m.left_stamp.sec, m.left_stamp.nanosec = ls[0], ls[1] % 1_000_000_000
+        m.right_stamp.sec, m.right_stamp.nanosec = rs[0], rs[1] % 1_000_000_000
+        _set_clock(node, clock)
+        node.on_shoes(m)              # unwrapped: must not raise by itself
+        node.on_watch()
+    one()
+    for m in node.pub_phase.msgs:
+        if m.valid:
+            assert 0.0 <= m.phase < 1.0 and math.isfinite(m.phase_rate) and m.cycle_duration > 0
+    assert node.guard.rejected.get("bug", 0) == 0

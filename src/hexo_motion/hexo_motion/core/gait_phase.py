@@ -196,3 +196,75 @@ class GaitPhaseTracker:
                gyro_rate: Optional[float] = None) -> tuple[PhaseState, list[GaitEvent]]:
         evs = self.events.update(t, heel=heel, forefoot=forefoot, gyro_rate=gyro_rate)
         return self.phase.update(t, evs), evs
+
+
+# ----------------------------------------------------------------------------- input checks
+#: Why a sample or event was refused (the names the nodes count in /diagnostics).
+STAMP_REASONS = ("zero_stamp", "no_clock", "future_stamp", "stale_stamp", "out_of_order", "time_jump")
+
+
+class StampGate:
+    """Accepts the sample times of ONE input stream against the receiver's clock.
+
+    ``check(t, now)`` returns None when the stamp ``t`` (s) is usable, else the reason:
+
+    * ``zero_stamp``: 0, negative or not finite (an unset header);
+    * ``no_clock``: the receiver's clock reads 0 (sim time before the first /clock): no age can
+      be judged, so nothing is taken;
+    * ``future_stamp``: more than ``future_tolerance`` s ahead of ``now``;
+    * ``stale_stamp``: more than ``max_age`` s behind ``now``;
+    * ``time_jump``: more than ``jump_back`` s behind the last accepted stamp of this stream while
+      still current for the clock: the time base went back (a simulator reset, a bag loop). The
+      caller resets its state to a safe one, calls :meth:`reset` and checks the sample again;
+    * ``out_of_order``: not after the last accepted stamp (within ``jump_back``).
+
+    ``accept(t)`` records an accepted stamp. ``now`` is the node's clock (sim time or wall time),
+    so ages are right under ``use_sim_time`` without scaling any timeout."""
+
+    def __init__(self, future_tolerance: float = 0.05, max_age: float = 1.0, jump_back: float = 0.5):
+        for name, value in (("future_tolerance", future_tolerance), ("max_age", max_age), ("jump_back", jump_back)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not max_age > 0:
+            raise ValueError(f"max_age must be positive, got {max_age!r}")
+        self.future_tolerance = float(future_tolerance)
+        self.max_age = float(max_age)
+        self.jump_back = float(jump_back)
+        self.last = -math.inf
+
+    def check(self, t: float, now: float) -> Optional[str]:
+        if not (math.isfinite(t) and t > 0):
+            return "zero_stamp"
+        if not (math.isfinite(now) and now > 0):
+            return "no_clock"
+        if t > now + self.future_tolerance:
+            return "future_stamp"
+        if t < now - self.max_age:
+            return "stale_stamp"
+        if t < self.last - self.jump_back:
+            return "time_jump"
+        if t <= self.last:
+            return "out_of_order"
+        return None
+
+    def accept(self, t: float) -> None:
+        self.last = float(t)
+
+    def reset(self) -> None:
+        self.last = -math.inf
+
+
+def check_shoe_load(heel: float, forefoot: float, min_force: float = -50.0,
+                    max_force: float = 5000.0) -> Optional[str]:
+    """None when one foot's heel and forefoot loads (N) are usable, else ``non_finite_force`` or
+    ``force_out_of_range`` (below `min_force`: small negatives are a load cell's zero offset;
+    above `max_force`: beyond any person's dynamic load)."""
+    try:
+        values = (float(heel), float(forefoot))
+    except (TypeError, ValueError):
+        return "non_finite_force"
+    if not all(math.isfinite(v) for v in values):
+        return "non_finite_force"
+    if not all(min_force <= v <= max_force for v in values):
+        return "force_out_of_range"
+    return None

@@ -7,7 +7,23 @@ and phase rate, re-anchored at each accepted heel strike, never running backward
        <left|right>_gyro_topic  sensor_msgs/Imu of the shank/foot (optional fallback)
   out  /hexo/gait_phase    hexo_msgs/GaitPhase per leg at the sensor rate
        /hexo/gait_events   hexo_msgs/GaitEvent (accepted and rejected, with the reason)
-       /diagnostics        accepted/rejected counts, last rejection, input freshness
+       /diagnostics        accepted/rejected counts, last rejection, input freshness,
+                           rejected inputs per reason (rejected.<reason>), time jumps
+
+No input crashes the node: every sample is checked before it reaches the detectors and refused
+inputs are counted per reason (``rejected.<reason>`` in /diagnostics, throttled log):
+  stamps (core.gait_phase.StampGate, on the node's clock): zero_stamp, no_clock, future_stamp
+  (more than `future_tolerance` s ahead), stale_stamp (older than `max_age` s), out_of_order;
+  shoe loads: non_finite_force, force_out_of_range ([`min_force`, `max_force`] N);
+  gyroscope: non_finite_gyro, gyro_out_of_range (|rate| > `max_gyro` rad/s);
+  bug: an exception that escaped the checks (the message is dropped, the node goes on).
+
+Time jumps: a backward jump of the node's clock (rclpy jump callback: simulator reset, bag loop
+on /clock), a stamp more than `jump_back` s behind its stream's last one, or the node's clock
+reading earlier than the last input's arrival reset both legs to the start-up state: the
+detectors and phase estimators start afresh, an invalid phase is published at once, and every
+phase is published with valid = false until the phase is re-established (an accepted heel strike
+and one measured cycle, as at start-up). Counted as ``time_jumps``, logged with the cause.
 """
 from __future__ import annotations
 
@@ -22,7 +38,8 @@ from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
 from ..core.gait_events import HEEL_STRIKE, DetectorSettings, leg_event_tracker
-from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator
+from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator, PhaseState, StampGate, check_shoe_load
+from .input_guard import InputGuard, on_backward_jump
 from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -30,8 +47,8 @@ CORE_LEG = {"left": "L", "right": "R"}
 
 
 class GaitPhaseNode(Node):
-    def __init__(self):
-        super().__init__("gait_phase")
+    def __init__(self, **node_kwargs):
+        super().__init__("gait_phase", **node_kwargs)     # node_kwargs: context, parameter_overrides (tests)
         p = self.declare_parameters("", [
             ("shoe_topic", "/hexo/shoe_forces"),
             ("phase_topic", "/hexo/gait_phase"),
@@ -48,36 +65,91 @@ class GaitPhaseNode(Node):
             ("gyro_axis", 1),
             ("gyro_sign", 1.0),
             ("stale_timeout", 0.1),
+            ("future_tolerance", 0.05),
+            ("max_age", 1.0),
+            ("jump_back", 0.5),
+            ("min_force", -50.0),
+            ("max_force", 5000.0),
+            ("max_gyro", 50.0),
         ])
         par = {x.name: x.value for x in p}
+        self.par = par
+        self.guard = InputGuard(self)
         self.trackers: dict[str, GaitPhaseTracker] = {}
         self.gyro_axis = int(par["gyro_axis"])
         if self.gyro_axis not in (0, 1, 2):
             raise ValueError(f"gyro_axis must be 0, 1 or 2, got {self.gyro_axis}")
-        for leg, core_leg in CORE_LEG.items():
-            settings = DetectorSettings(
-                body_weight=par["body_weight"] if par["body_weight"] > 0 else None,
-                on_fraction=par["on_fraction"], off_fraction=par["off_fraction"], refractory_s=par["refractory"],
-                min_cycle_s=par["min_cycle"], max_cycle_s=par["max_cycle"],
-                gyro=bool(par[f"{leg}_gyro_topic"]), gyro_sign=par["gyro_sign"])
-            self.trackers[leg] = GaitPhaseTracker(leg_event_tracker(core_leg, settings),
-                                                  PhaseEstimator(core_leg, initial_cycle_s=par["initial_cycle"]))
-            if settings.gyro:
+        if not float(par["min_force"]) < float(par["max_force"]):
+            raise ValueError(f"min_force ({par['min_force']}) must be below max_force ({par['max_force']})")
+        if not float(par["max_gyro"]) > 0:
+            raise ValueError(f"max_gyro must be positive, got {par['max_gyro']}")
+        self.gates = {(leg, src): StampGate(par["future_tolerance"], par["max_age"], par["jump_back"])
+                      for leg in CORE_LEG for src in ("force", "gyro")}
+        for leg in CORE_LEG:
+            self.trackers[leg] = self._new_tracker(leg)
+            if par[f"{leg}_gyro_topic"]:
                 self.create_subscription(Imu, par[f"{leg}_gyro_topic"],
-                                         lambda m, leg=leg: self.on_gyro(leg, m), qos_profile_sensor_data)
+                                         self.guard.wrap(lambda m, leg=leg: self.on_gyro(leg, m), f"on_gyro_{leg}"),
+                                         qos_profile_sensor_data)
         self.stale_timeout = float(par["stale_timeout"])
         self.last_input = {leg: -math.inf for leg in CORE_LEG}
         self.last_time = {leg: -math.inf for leg in CORE_LEG}
         self.last_state = {leg: None for leg in CORE_LEG}
         self.cycle_index = {leg: 0 for leg in CORE_LEG}
-        self.counters = {"heel_strikes": 0, "toe_offs": 0, "rejected": 0, "invalid_cycles": 0, "samples": 0}
+        self.counters = {"heel_strikes": 0, "toe_offs": 0, "rejected_events": 0, "invalid_cycles": 0, "samples": 0,
+                         "time_jumps": 0}
         self.last_rejection = ""
+        self.last_jump = ""
         self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos_profile_sensor_data)
         self.pub_event = self.create_publisher(GaitEventMsg, par["events_topic"], RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(ShoeForces, par["shoe_topic"], self.on_shoes, sensor_qos())
-        self.create_timer(self.stale_timeout / 2, self.on_watch)
-        self.create_timer(1.0, self.on_diagnostics)
+        self.create_subscription(ShoeForces, par["shoe_topic"], self.guard.wrap(self.on_shoes), sensor_qos())
+        self.create_timer(self.stale_timeout / 2, self.guard.wrap(self.on_watch))
+        self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))
+        self._jump_handle = on_backward_jump(self, self.guard.wrap(self.reset, "on_clock_jump"))
+
+    def _new_tracker(self, leg: str) -> GaitPhaseTracker:
+        par = self.par
+        settings = DetectorSettings(
+            body_weight=par["body_weight"] if par["body_weight"] > 0 else None,
+            on_fraction=par["on_fraction"], off_fraction=par["off_fraction"], refractory_s=par["refractory"],
+            min_cycle_s=par["min_cycle"], max_cycle_s=par["max_cycle"],
+            gyro=bool(par[f"{leg}_gyro_topic"]), gyro_sign=par["gyro_sign"])
+        return GaitPhaseTracker(leg_event_tracker(CORE_LEG[leg], settings),
+                                PhaseEstimator(CORE_LEG[leg], initial_cycle_s=par["initial_cycle"]))
+
+    def reset(self, why: str) -> None:
+        """Back to the start-up state after a time jump: fresh detectors and phase (so no phase is
+        valid until re-established by a strike and a measured cycle), invalid phase published now."""
+        self.counters["time_jumps"] += 1
+        self.last_jump = why
+        self.get_logger().warn(f"time jump ({why}): gait phase reset, valid = false until re-established",
+                               throttle_duration_sec=1.0)
+        now = now_sec(self)
+        for leg in CORE_LEG:
+            self.trackers[leg] = self._new_tracker(leg)
+            self.last_time[leg] = -math.inf
+            self.last_input[leg] = -math.inf
+            period = self.trackers[leg].phase.cycle_duration
+            self.last_state[leg] = PhaseState(now, CORE_LEG[leg], 0.0, 0.0, 1.0 / period, period,
+                                              False, False, False, 0)
+            self.publish_phase(leg, self.last_state[leg], valid=False, stamp=max(now, 0.0))
+        for gate in self.gates.values():
+            gate.reset()
+
+    def _admit(self, leg: str, source: str, t: float) -> bool:
+        """Check one sample's stamp against the node's clock; a time jump resets, then re-checks."""
+        gate = self.gates[(leg, source)]
+        now = now_sec(self)
+        reason = gate.check(t, now)
+        if reason == "time_jump":
+            self.reset(f"{leg} {source} stamp went back from {gate.last:.3f} to {t:.3f} s")
+            reason = gate.check(t, now)
+        if reason is not None:
+            self.guard.reject(reason, f"{leg} {source} stamp {t:.3f} s at clock {now:.3f} s")
+            return False
+        gate.accept(t)
+        return True
 
     # ------------------------------------------------------------------ inputs
     def on_shoes(self, msg: ShoeForces) -> None:
@@ -86,13 +158,26 @@ class GaitPhaseNode(Node):
         for leg, heel, fore, stamp in (("left", msg.left_heel, msg.left_forefoot, msg.left_stamp),
                                        ("right", msg.right_heel, msg.right_forefoot, msg.right_stamp)):
             t = to_sec(stamp) if (stamp.sec or stamp.nanosec) else header_t
-            if t <= self.last_time[leg]:
+            if t == self.gates[(leg, "force")].last:
                 continue                       # this foot's value did not change in this message
-            self._step(leg, t, heel=heel, forefoot=fore)
+            bad = check_shoe_load(heel, fore, self.par["min_force"], self.par["max_force"])
+            if bad is not None:
+                self.guard.reject(bad, f"{leg} heel {heel!r} N, forefoot {fore!r} N")
+                continue
+            if self._admit(leg, "force", t):
+                self._step(leg, t, heel=heel, forefoot=fore)
 
     def on_gyro(self, leg: str, msg: Imu) -> None:
         rate = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)[self.gyro_axis]
-        self._step(leg, to_sec(msg.header.stamp), gyro_rate=rate)
+        if not math.isfinite(rate):
+            self.guard.reject("non_finite_gyro", f"{leg} rate {rate!r}")
+            return
+        if abs(rate) > self.par["max_gyro"]:
+            self.guard.reject("gyro_out_of_range", f"{leg} rate {rate:.3g} rad/s")
+            return
+        t = to_sec(msg.header.stamp)
+        if self._admit(leg, "gyro", t):
+            self._step(leg, t, gyro_rate=rate)
 
     def _step(self, leg: str, t: float, **sample) -> None:
         t = max(t, self.last_time[leg])        # two sources: never step the phase backwards
@@ -107,6 +192,10 @@ class GaitPhaseNode(Node):
     def on_watch(self) -> None:
         """Input stopped: say so (valid = false) instead of letting the last phase look current."""
         now = now_sec(self)
+        if any(now < t - self.stale_timeout for t in self.last_input.values() if math.isfinite(t)):
+            # The clock went back without a jump callback (wall clock stepped): same reset.
+            self.reset(f"node clock {now:.3f} s is before the last input's arrival")
+            return
         for leg, state in self.last_state.items():
             if state is not None and now - self.last_input[leg] > self.stale_timeout:
                 self.publish_phase(leg, state, valid=False, stamp=now)
@@ -131,7 +220,7 @@ class GaitPhaseNode(Node):
         else:
             self.counters["toe_offs"] += int(e.accepted)
         if not e.accepted:
-            self.counters["rejected"] += 1
+            self.counters["rejected_events"] += 1
             self.last_rejection = f"{leg} {e.type} at {e.time:.3f}: {e.reason}"
             self.get_logger().warn(f"rejected {self.last_rejection}", throttle_duration_sec=2.0)
         self.pub_event.publish(msg)
@@ -151,10 +240,13 @@ class GaitPhaseNode(Node):
         self.pub_phase.publish(msg)
 
     def on_diagnostics(self) -> None:
-        level = DiagnosticStatus.WARN if self.counters["rejected"] else DiagnosticStatus.OK
-        values = {**self.counters, "last_rejection": self.last_rejection,
+        level = DiagnosticStatus.WARN if (self.counters["rejected_events"] or self.guard.total
+                                          or self.counters["time_jumps"]) else DiagnosticStatus.OK
+        message = self.guard.last or self.last_rejection or "ok"
+        values = {**self.counters, "last_rejection": self.last_rejection, **self.guard.values(),
+                  "last_time_jump": self.last_jump,
                   **{f"{leg}.cycle_duration": f"{t.phase.cycle_duration:.3f}" for leg, t in self.trackers.items()}}
-        self.pub_diag.publish(diagnostic(self, "hexo_motion: gait_phase", level, self.last_rejection or "ok", values))
+        self.pub_diag.publish(diagnostic(self, "hexo_motion: gait_phase", level, message, values))
 
 
 def main(args=None):

@@ -27,8 +27,10 @@ def to_sec(stamp: Time) -> float:
 
 
 def to_stamp(seconds: float) -> Time:
-    sec = int(seconds // 1)
-    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    # Round once in integer nanoseconds: rounding the fraction alone turned 1.9999999999 into
+    # (sec=1, nanosec=0), a stamp one second early.
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def now_sec(node) -> float:
