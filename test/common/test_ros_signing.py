@@ -12,6 +12,8 @@ import copy
 import hashlib
 import hmac
 import os
+import random
+import struct
 import time
 
 import pytest
@@ -68,11 +70,36 @@ def make_reset():
     return OperatorReset.Request(reason="operator alice: wearer ready")
 
 
-def independent_mac(msg_factory, type_name, link, ts):
-    blank = msg_factory()  # a fresh instance: its signature is the default (empty) one
-    assert len(blank.signature.mac) == 0 and blank.signature.timestamp == 0 and blank.signature.link_id == 0
+def _s(text):
+    b = text.encode("utf-8")
+    return struct.pack("<I", len(b)) + b
+
+
+def _d(values):
+    return struct.pack("<I", len(values)) + b"".join(struct.pack("<d", v) for v in values)
+
+
+# The canonical encodings of the three messages above, written out by hand from the documented
+# layout (fields in order, little endian, uint32 counts; the top-level signature left out).
+EXPECTED_PAYLOAD = {
+    "hexo_msgs/msg/JointReference": (
+        struct.pack("<iI", 1_700_000_000, 123_456_789) + _s("")                       # header
+        + struct.pack("<I", 4) + b"".join(_s(n) for n in NAMES)                        # joint_names
+        + _d([0.1, 0.4, -0.2, 0.05]) + _d([0.5, -1.0, 0.25, 0.0]) + _d([0.01, 0.02, 0.01, 0.02])
+        + bytes([2])),                                                                 # status LIMITED
+    "hexo_msgs/msg/ProMPWeights": (
+        struct.pack("<iI", 12, 0) + _s("") + _s("left")
+        + struct.pack("<I", 2) + _s("left_hip") + _s("left_knee")
+        + struct.pack("<I", 3) + struct.pack("<d", 2.5)
+        + _d([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]) + _d([float(i) / 100 for i in range(36)])
+        + struct.pack("<IQ", 7, 2**40 + 3)),
+    "hexo_msgs/srv/OperatorReset_Request": _s("operator alice: wearer ready"),
+}
+
+
+def independent_mac(type_name, link, ts):
     data = (b"HEXO-SIG-1" + type_name.encode() + b"\0" + bytes([link]) + ts.to_bytes(8, "little")
-            + serialize_message(blank))
+            + EXPECTED_PAYLOAD[type_name])
     return hmac.new(KEY, data, hashlib.sha256).digest()[:16]
 
 
@@ -93,12 +120,12 @@ def test_round_trip_and_independent_mac(factory, type_name):
     clock = Clock()
     msg = factory()
     assert message_type_name(msg) == type_name
-    before = serialize_message(msg)
+    assert signature_payload(msg) == EXPECTED_PAYLOAD[type_name]
     sign_message(Signer(KEY, LINK_GENERATOR, clock=clock), msg)
     assert msg.signature.link_id == LINK_GENERATOR
     assert msg.signature.timestamp == 1_800_000_000_000_000
-    assert bytes(msg.signature.mac) == independent_mac(factory, type_name, LINK_GENERATOR, msg.signature.timestamp)
-    assert signature_payload(msg) == before                # payload = message with an empty signature
+    assert bytes(msg.signature.mac) == independent_mac(type_name, LINK_GENERATOR, msg.signature.timestamp)
+    assert signature_payload(msg) == EXPECTED_PAYLOAD[type_name]   # the signature itself is not signed
     # Over the wire (CDR round trip) it still verifies, once.
     from rclpy.serialization import deserialize_message
 
@@ -108,6 +135,29 @@ def test_round_trip_and_independent_mac(factory, type_name):
     assert bytes(received.signature.mac) == bytes(msg.signature.mac)   # check() leaves the message as it was
     assert v.check(received) == "replayed"
     assert v.accepted == 1 and dict(v.rejected) == {"replayed": 1}
+
+
+def test_cdr_is_not_deterministic_but_the_signed_payload_is():
+    """Why the payload is not serialize_message(): Fast CDR leaves padding bytes uninitialised."""
+    from rclpy.serialization import deserialize_message
+
+    rng = random.Random(3)
+    clock = Clock()
+    cdr, payloads = set(), set()
+    for factory in (make_reference, make_weights, make_reset):
+        msg = sign_message(Signer(KEY, LINK_GENERATOR, clock=clock), factory())
+        for i in range(100):
+            # Junk of varied sizes through the serializer, so reused buffers hold leftovers.
+            serialize_message(make_reference(joint_names=["x" * rng.randint(1, 90)], position=[rng.random()] * i))
+            wire = serialize_message(msg)
+            cdr.add((type(msg).__name__, wire))
+            received = deserialize_message(wire, type(msg))
+            payloads.add((type(msg).__name__, signature_payload(received)))
+            assert MessageVerifier(Verifier(KEY, clock=clock)).check(received) is None
+    # Informative only (garbage in padding is not guaranteed to differ): typically > 3.
+    print(f"\n3 signed messages serialized 100 times each: {len(cdr)} distinct CDR byte strings, "
+          f"{len(payloads)} distinct signed payloads")
+    assert len(payloads) == 3
 
 
 def _flips(msg):

@@ -1,9 +1,22 @@
 """hexo_common.signing applied to ROS messages (hexo_msgs with a ``signature`` field).
 
-The signed payload of a message is ``rclpy.serialization.serialize_message`` (CDR) of a shallow
-copy of it whose ``signature`` is empty (link_id 0, timestamp 0, mac []); the type name is the ROS
-name of its class ("hexo_msgs/msg/JointReference", or "hexo_msgs/srv/OperatorReset_Request" for a
-service request). The signature itself is carried in ``msg.signature`` (hexo_msgs/Signature).
+The signed payload of a message is its *canonical encoding* (below) with the top-level
+``signature`` field left out; the type name is the ROS name of its class
+("hexo_msgs/msg/JointReference", or "hexo_msgs/srv/OperatorReset_Request" for a service
+request). The signature itself is carried in ``msg.signature`` (hexo_msgs/Signature), whose
+link_id and timestamp the mac binds separately (hexo_common/signing.py).
+
+Why not the CDR bytes of ``rclpy.serialization.serialize_message``: Fast CDR leaves alignment
+padding (and the tail of the buffer) uninitialised, so the same message serializes to different
+bytes from one call to the next (measured: junk bytes after a string before a float64 array), and a
+receiver re-serializing what it received would not reproduce the sender's bytes. The canonical
+encoding is deterministic and independent of the rmw and of the CDR version:
+
+* fields in declaration order, nested messages recursively (all their fields);
+* bool: 1 byte (0/1); byte/char/int8/uint8: 1 byte; (u)int16/32/64: little-endian, fixed width;
+  float32/float64: IEEE 754 little-endian (bit exact: -0.0 != 0.0, NaN payload kept);
+* string: uint32 LE byte length + UTF-8 bytes; wstring: uint32 LE byte length + UTF-16-LE;
+* array / bounded or unbounded sequence: uint32 LE element count + the elements.
 
     signer = signer_from_node(node, LINK_GENERATOR)      # reads parameter key_file
     pub.publish(sign_message(signer, msg))
@@ -13,10 +26,10 @@ service request). The signature itself is carried in ``msg.signature`` (hexo_msg
 """
 from __future__ import annotations
 
-import copy
+import struct
 import time
 
-from rclpy.serialization import serialize_message
+from rosidl_parser import definition as _idl
 
 from hexo_common.signing import (  # noqa: F401  (re-exported for nodes)
     LINK_ADAPTER,
@@ -33,6 +46,7 @@ from hexo_common.signing import (  # noqa: F401  (re-exported for nodes)
 
 __all__ = [
     "message_type_name",
+    "canonical_encoding",
     "signature_payload",
     "sign_message",
     "MessageVerifier",
@@ -41,26 +55,119 @@ __all__ = [
     "signer_from_node",
     "verifier_from_node",
     "KEY_FILE_PARAMETER",
+    "SIGNATURE_FIELD",
 ]
 
 #: Name of the node parameter holding the key file path ("" = default_key_path()).
 KEY_FILE_PARAMETER = "key_file"
+#: The top-level field carrying the signature (left out of the signed payload).
+SIGNATURE_FIELD = "signature"
 
 
 def message_type_name(msg) -> str:
     """ROS type name of ``msg``'s class, e.g. "hexo_msgs/msg/JointReference" (from its module path)."""
     cls = type(msg)
     parts = cls.__module__.split(".")
-    if len(parts) < 3 or parts[1] not in ("msg", "srv", "action"):
+    if len(parts) < 3 or parts[1] not in ("msg", "srv", "action") or not hasattr(cls, "SLOT_TYPES"):
         raise TypeError(f"{cls.__module__}.{cls.__name__} is not a generated ROS interface class")
     return f"{parts[0]}/{parts[1]}/{cls.__name__}"
 
 
+_STRUCT = {"boolean": "?", "float": "f", "double": "d", "int8": "b", "uint8": "B", "int16": "h",
+           "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q"}
+_BYTE_TYPES = ("octet", "char", "byte")
+_U32 = struct.Struct("<I")
+
+
+def _byte_value(v) -> bytes:
+    if isinstance(v, (bytes, bytearray)):
+        if len(v) != 1:
+            raise ValueError("byte field must hold exactly one byte")
+        return bytes(v)
+    if isinstance(v, str):
+        if len(v) != 1:
+            raise ValueError("char field must hold exactly one character")
+        return v.encode("latin-1")
+    return struct.pack("<B", v)
+
+
+def _scalar_encoder(t):
+    """fn(value, out: list[bytes]) for one value of rosidl type ``t``."""
+    if isinstance(t, _idl.BasicType):
+        if t.typename in _STRUCT:
+            st = struct.Struct("<" + _STRUCT[t.typename])
+            return lambda v, out: out.append(st.pack(v))
+        if t.typename in _BYTE_TYPES:
+            return lambda v, out: out.append(_byte_value(v))
+        raise TypeError(f"type {t.typename} has no canonical encoding")
+    if isinstance(t, _idl.AbstractWString):
+        def wstring(v, out):
+            b = v.encode("utf-16-le")
+            out.append(_U32.pack(len(b)))
+            out.append(b)
+        return wstring
+    if isinstance(t, _idl.AbstractString):
+        def string(v, out):
+            b = v.encode("utf-8")
+            out.append(_U32.pack(len(b)))
+            out.append(b)
+        return string
+    if isinstance(t, _idl.NamespacedType):
+        return lambda v, out: _encode_into(v, out, skip=None)
+    raise TypeError(f"type {t!r} has no canonical encoding")
+
+
+def _field_encoder(t):
+    if isinstance(t, _idl.AbstractNestedType):  # Array, BoundedSequence, UnboundedSequence
+        vt = t.value_type
+        if isinstance(vt, _idl.BasicType) and vt.typename in _STRUCT:
+            code = _STRUCT[vt.typename]
+
+            def numeric_seq(v, out):
+                n = len(v)
+                out.append(struct.pack(f"<I{n}{code}", n, *v))
+            return numeric_seq
+        each = _scalar_encoder(vt)
+
+        def seq(v, out):
+            out.append(_U32.pack(len(v)))
+            for x in v:
+                each(x, out)
+        return seq
+    return _scalar_encoder(t)
+
+
+_PLANS: dict = {}
+
+
+def _plan(cls):
+    plan = _PLANS.get(cls)
+    if plan is None:
+        names = list(cls._fields_and_field_types)
+        plan = [(name, _field_encoder(t)) for name, t in zip(names, cls.SLOT_TYPES)]
+        if len(_PLANS) < 1024:  # bounded: one entry per interface class
+            _PLANS[cls] = plan
+    return plan
+
+
+def _encode_into(msg, out, skip):
+    for name, enc in _plan(type(msg)):
+        if name != skip:
+            enc(getattr(msg, name), out)
+
+
+def canonical_encoding(msg, skip_field: str | None = None) -> bytes:
+    """The canonical encoding (module doc) of ``msg``, without its top-level field ``skip_field``."""
+    out: list[bytes] = []
+    _encode_into(msg, out, skip_field)
+    return b"".join(out)
+
+
 def signature_payload(msg) -> bytes:
-    """CDR bytes of ``msg`` with its ``signature`` field empty (``msg`` itself is not modified)."""
-    blank = copy.copy(msg)
-    blank.signature = type(msg.signature)()
-    return serialize_message(blank)
+    """The bytes that are signed: canonical encoding of ``msg`` without its ``signature`` field (``msg`` unchanged)."""
+    if not hasattr(msg, SIGNATURE_FIELD):
+        raise TypeError(f"{type(msg).__name__} has no {SIGNATURE_FIELD} field")
+    return canonical_encoding(msg, SIGNATURE_FIELD)
 
 
 def sign_message(signer: Signer, msg):

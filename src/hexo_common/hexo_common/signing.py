@@ -1,7 +1,8 @@
 """Authentication of every message that can move a joint (MAVLink 2 message signing, adapted).
 
 No rclpy here: this module signs and checks *bytes*; hexo_common/ros_signing.py applies it to ROS
-messages (the CDR serialization of the message with its ``signature`` field left empty).
+messages (payload = a deterministic canonical encoding of the message without its ``signature``
+field; not the CDR bytes, whose alignment padding Fast CDR leaves uninitialised).
 
 Scheme (hexo_msgs/Signature):
 
