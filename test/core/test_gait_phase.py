@@ -194,3 +194,54 @@ def test_gyro_to_phase_follows_a_cadence_step_end_to_end():
     np.testing.assert_allclose(est[1:6], 1.0, atol=0.01)
     assert est[6] == pytest.approx(1.0, abs=0.01)        # median(1, 1, 0.8): not yet
     np.testing.assert_allclose(est[new_cycles >= 2], 0.8, atol=0.01)   # followed within 2 cycles
+
+
+# ----------------------------------------------------------------------------- input checks
+from hexo_motion.core.gait_phase import StampGate, check_shoe_load  # noqa: E402
+
+
+@pytest.mark.parametrize("t, now, last, reason", [
+    (10.0, 10.0, 9.9, None),
+    (10.04, 10.0, 9.9, None),                  # within the future tolerance (0.05)
+    (10.06, 10.0, 9.9, "future_stamp"),
+    (9.01, 10.0, -math.inf, None),             # exactly inside max_age (1.0)
+    (8.99, 10.0, -math.inf, "stale_stamp"),
+    (0.0, 10.0, 9.9, "zero_stamp"),
+    (-1.0, 10.0, 9.9, "zero_stamp"),
+    (math.nan, 10.0, 9.9, "zero_stamp"),
+    (math.inf, 10.0, 9.9, "zero_stamp"),
+    (5.0, 0.0, -math.inf, "no_clock"),
+    (9.9, 10.0, 9.9, "out_of_order"),          # a repeated stamp
+    (9.6, 10.0, 9.9, "out_of_order"),          # back by 0.3 < jump_back 0.5
+    (9.3, 10.0, 9.9, "time_jump"),             # back by 0.6: the time base went back
+    (2e9, 10.0, 9.9, "future_stamp"),          # a huge stamp
+])
+def test_stamp_gate(t, now, last, reason):
+    gate = StampGate(future_tolerance=0.05, max_age=1.0, jump_back=0.5)
+    gate.last = last
+    assert gate.check(t, now) == reason
+
+
+def test_stamp_gate_accept_and_reset():
+    gate = StampGate()
+    assert gate.check(5.0, 5.0) is None
+    gate.accept(5.0)
+    assert gate.check(5.0, 5.0) == "out_of_order"
+    assert gate.check(4.0, 4.2) == "time_jump"
+    gate.reset()
+    assert gate.check(4.0, 4.2) is None
+
+
+@pytest.mark.parametrize("kw", [dict(future_tolerance=-1), dict(max_age=0), dict(jump_back=math.nan)])
+def test_stamp_gate_bad_parameters(kw):
+    with pytest.raises(ValueError):
+        StampGate(**kw)
+
+
+@pytest.mark.parametrize("heel, fore, reason", [
+    (300.0, 200.0, None), (0.0, 0.0, None), (-49.0, 0.0, None),
+    (math.nan, 0.0, "non_finite_force"), (0.0, math.inf, "non_finite_force"), (-math.inf, 0.0, "non_finite_force"),
+    (-51.0, 0.0, "force_out_of_range"), (0.0, 5001.0, "force_out_of_range"), ("x", 0.0, "non_finite_force"),
+])
+def test_check_shoe_load(heel, fore, reason):
+    assert check_shoe_load(heel, fore) == reason

@@ -136,3 +136,44 @@ def test_a_corrupt_target_in_the_state_is_refused(tmp_path):
     path.write_text(json.dumps(doc))
     with pytest.raises(AdapterStateError, match="target of leg left has shape \\(3, 2\\)"):
         load_adapter_state(str(path), {"left": _adapter()})
+
+
+# ----------------------------------------------------------------------------- joint samples
+from hexo_motion.core.online_adapter import SampleRejected, select_joint_sample  # noqa: E402
+
+JOINTS4 = ["left_hip", "left_knee", "right_hip", "right_knee"]
+
+
+def test_select_joint_sample_reorders_by_name():
+    pos, eff = select_joint_sample(["right_knee", "left_hip", "right_hip", "left_knee"], [0.4, 0.1, 0.3, 0.2],
+                                   [40.0, 10.0, 30.0, 20.0], JOINTS4)
+    np.testing.assert_array_equal(pos, [0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_array_equal(eff, [10.0, 20.0, 30.0, 40.0])
+    pos, eff = select_joint_sample(JOINTS4, [0.1] * 4, [], JOINTS4)
+    assert np.all(np.isnan(eff))
+
+
+@pytest.mark.parametrize("names, pos, eff, need, reason", [
+    (JOINTS4 + ["left_hip"], [0.0] * 5, [], False, "duplicate_joint"),
+    (JOINTS4[:3], [0.0] * 3, [], False, "missing_joint"),
+    ([], [], [], False, "missing_joint"),
+    (JOINTS4 + ["left_ankle"], [0.0] * 5, [], False, "unknown_joint"),
+    (JOINTS4, [], [], False, "length_mismatch"),                       # the empty `position`
+    (JOINTS4, [0.0] * 3, [], False, "length_mismatch"),
+    (JOINTS4, [0.0] * 4, [1.0], False, "length_mismatch"),
+    (JOINTS4, [0.0, np.nan, 0.0, 0.0], [], False, "non_finite_position"),
+    (JOINTS4, [0.0, np.inf, 0.0, 0.0], [], False, "non_finite_position"),
+    (JOINTS4, [0.0, 0.0, 4.0, 0.0], [], False, "position_out_of_range"),
+    (JOINTS4, [0.0] * 4, [], True, "non_finite_effort"),
+    (JOINTS4, [0.0] * 4, [0.0, np.nan, 0.0, 0.0], True, "non_finite_effort"),
+    (JOINTS4, [0.0] * 4, [0.0, 1e4, 0.0, 0.0], True, "effort_out_of_range"),
+])
+def test_select_joint_sample_rejects(names, pos, eff, need, reason):
+    with pytest.raises(SampleRejected) as err:
+        select_joint_sample(names, pos, eff, JOINTS4, need_effort=need)
+    assert err.value.reason == reason and str(err.value)
+
+
+def test_select_joint_sample_tracking_mode_ignores_bad_efforts():
+    pos, eff = select_joint_sample(JOINTS4, [0.0] * 4, [np.nan, np.inf, 1e9, 1.0], JOINTS4)
+    assert np.isnan(eff[0]) and np.isnan(eff[1]) and eff[3] == 1.0

@@ -216,15 +216,17 @@ class StampGate:
     * ``time_jump``: more than ``jump_back`` s behind the last accepted stamp of this stream while
       still current for the clock: the time base went back (a simulator reset, a bag loop). The
       caller resets its state to a safe one, calls :meth:`reset` and checks the sample again;
-    * ``out_of_order``: not after the last accepted stamp (within ``jump_back``).
+    * ``out_of_order``: not after the last accepted stamp (within ``jump_back``; inf = any).
 
     ``accept(t)`` records an accepted stamp. ``now`` is the node's clock (sim time or wall time),
     so ages are right under ``use_sim_time`` without scaling any timeout."""
 
     def __init__(self, future_tolerance: float = 0.05, max_age: float = 1.0, jump_back: float = 0.5):
-        for name, value in (("future_tolerance", future_tolerance), ("max_age", max_age), ("jump_back", jump_back)):
+        for name, value in (("future_tolerance", future_tolerance), ("max_age", max_age)):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not jump_back >= 0:                       # inf: this stream never signals a time jump
+            raise ValueError(f"jump_back must be >= 0 (inf = never), got {jump_back!r}")
         if not max_age > 0:
             raise ValueError(f"max_age must be positive, got {max_age!r}")
         self.future_tolerance = float(future_tolerance)

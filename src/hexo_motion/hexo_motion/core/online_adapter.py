@@ -354,3 +354,55 @@ def load_adapter_state(path: str, adapters: dict[str, LegAdapter], torque: dict 
 
 def asdict_config(config: AdapterConfig) -> dict:
     return asdict(config)
+
+
+class SampleRejected(ValueError):
+    """A joint sample that must not enter a cycle buffer; ``reason`` is a short counter name
+    (``duplicate_joint``, ``missing_joint``, ``unknown_joint``, ``length_mismatch``,
+    ``non_finite_position``, ``position_out_of_range``, ``non_finite_effort``,
+    ``effort_out_of_range``), the message the detail."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(detail)
+        self.reason = reason
+
+
+def select_joint_sample(names, position, effort, joints, *, max_position: float = 3.2,
+                        max_effort: float = 500.0, need_effort: bool = False):
+    """The positions and efforts of `joints` (in that order) from one JointState's fields, or
+    SampleRejected with the reason.
+
+    Names must be unique and known (every name one of `joints`), every joint of `joints` present;
+    `position` as long as `names`; `effort` as long as `names` or empty. Positions must be finite
+    within +-`max_position` rad. Efforts (interaction torque) are checked the same way against
+    `max_effort` Nm only when `need_effort` (the black-box mode learns from them); otherwise a
+    missing or non-finite effort becomes NaN (not used)."""
+    names = [str(n) for n in names]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise SampleRejected("duplicate_joint", f"joint names repeated: {dup}")
+    unknown = [n for n in names if n not in joints]
+    if unknown:
+        raise SampleRejected("unknown_joint", f"unknown joints {unknown[:4]} (expected {list(joints)})")
+    missing = [j for j in joints if j not in names]
+    if missing:
+        raise SampleRejected("missing_joint", f"joints {missing} missing from {names}")
+    if len(position) != len(names):
+        raise SampleRejected("length_mismatch", f"{len(position)} positions for {len(names)} names")
+    if len(effort) not in (0, len(names)):
+        raise SampleRejected("length_mismatch", f"{len(effort)} efforts for {len(names)} names")
+    order = [names.index(j) for j in joints]
+    pos = np.asarray(position, dtype=float)[order]
+    if not np.all(np.isfinite(pos)):
+        raise SampleRejected("non_finite_position", f"positions {pos.tolist()}")
+    if np.any(np.abs(pos) > max_position):
+        raise SampleRejected("position_out_of_range", f"positions {pos.tolist()} beyond +-{max_position} rad")
+    eff = np.asarray(effort, dtype=float)[order] if len(effort) else np.full(len(joints), np.nan)
+    if need_effort:
+        if not np.all(np.isfinite(eff)):
+            raise SampleRejected("non_finite_effort", f"efforts {eff.tolist()}")
+        if np.any(np.abs(eff) > max_effort):
+            raise SampleRejected("effort_out_of_range", f"efforts {eff.tolist()} beyond +-{max_effort} Nm")
+    else:
+        eff = np.where(np.isfinite(eff), eff, np.nan)
+    return pos, eff

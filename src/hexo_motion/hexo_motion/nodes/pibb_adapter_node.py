@@ -12,6 +12,27 @@ core.torque_adapter (cost_mode "interaction_torque", the black-box case):
 `target_memory` (default 0.5; 0 = the paper's last-cycle target) averages recent cycles into
 each update's target (why: core/online_adapter.py).
 
+The weights it publishes are signed (hexo_common.ros_signing, link LINK_ADAPTER, key from the
+parameter `key_file`, "" = $HEXO_KEY_FILE or ~/.config/hexo/command.key): without a readable,
+private key file the node refuses to start with the key error; the generator rejects unsigned,
+forged or replayed weights.
+
+No input crashes the node; refused inputs are counted per reason (``rejected.<reason>`` in
+/diagnostics, throttled log):
+  joint states (core.online_adapter.select_joint_sample): duplicate_joint, unknown_joint,
+  missing_joint, length_mismatch, non_finite_position, position_out_of_range (`max_position`),
+  and in the black-box mode non_finite_effort, effort_out_of_range (`max_effort`);
+  stamps of joint states and heel strikes (core.gait_phase.StampGate, on the node's clock):
+  zero_stamp, no_clock, future_stamp (> `future_tolerance` s ahead), stale_stamp (joint states
+  older than `max_age` s, heel strikes older than `max_event_age` s), out_of_order;
+  gait events: unknown_leg, unknown_event_type; pending_overflow (more than `max_pending` heel
+  strikes waiting for joint data: the oldest is dropped); bug (an exception that escaped the
+  checks: the input is dropped, the node goes on).
+A backward time jump (the clock's jump callback, a joint-state stamp more than `jump_back` s
+behind the last, or the clock reading before the last sample's arrival) drops every leg's
+partial cycle and pending heel strikes (logged, counted as ``time_jumps``): the next accepted
+heel strike opens a fresh cycle, so no cycle ever spans the jump.
+
 The state (weights, exploration covariance, update target, update count, RNG; in the black-box
 mode also its rollouts and the weights being executed) is written atomically to
 `state_file` after every update and restored on start (`resume`, default true). A corrupt state
@@ -19,6 +40,7 @@ file stops the node with a clear error instead of silently restarting the adapta
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections import deque
@@ -33,14 +55,23 @@ from hexo_msgs.msg import AdaptationReport, GaitEvent, ProMPWeights
 
 from ..core import promp_io
 from ..core.cycles import phase_from_times
-from ..core.online_adapter import (AdapterConfig, CycleRejected, LegAdapter, load_adapter_state,
-                                   save_adapter_state, validate_cycle)
+from ..core.gait_phase import StampGate
+from ..core.online_adapter import (AdapterConfig, CycleRejected, LegAdapter, SampleRejected, load_adapter_state,
+                                   save_adapter_state, select_joint_sample, validate_cycle)
 from ..core.pibb import PIBBConfig
 from ..core.torque_adapter import TorqueAdapterConfig, TorqueCostAdapter
-from .promp_generator_node import leg_of
-from .ros_util import sensor_qos, LEGS, diagnostic, spin_node, to_sec
+from .input_guard import InputGuard, on_backward_jump
+from .ros_util import sensor_qos, LEGS, diagnostic, now_sec, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def leg_of(joint: str) -> str:
+    """'left' or 'right' from a joint name (the convention the generator uses too)."""
+    for leg in LEGS:
+        if joint.startswith(leg):
+            return leg
+    raise ValueError(f"cannot tell the leg of joint {joint!r} (names must start with 'left' or 'right')")
 
 
 class _LegBuffer:
@@ -65,10 +96,20 @@ class _LegBuffer:
             self.efforts.popleft()
         return t[keep], q, e
 
+    def clear(self) -> int:
+        """Drop the partial cycle and the pending strikes; returns how many strikes were pending."""
+        pending = len(self.pending)
+        self.times.clear()
+        self.positions.clear()
+        self.efforts.clear()
+        self.pending.clear()
+        self.last_strike = None
+        return pending
+
 
 class PibbAdapterNode(Node):
-    def __init__(self):
-        super().__init__("pibb_adapter")
+    def __init__(self, **node_kwargs):
+        super().__init__("pibb_adapter", **node_kwargs)     # node_kwargs: context, parameter_overrides (tests)
         p = self.declare_parameters("", [
             ("model_file", ""),
             ("state_file", ""),
@@ -88,12 +129,24 @@ class PibbAdapterNode(Node):
             ("torque.update_every", 4),
             ("torque.reuse", 12),
             ("torque.credit", "per_basis"),
+            ("future_tolerance", 0.05),
+            ("max_age", 1.0),
+            ("max_event_age", 3.0),
+            ("jump_back", 0.5),
+            ("max_position", 3.2),
+            ("max_effort", 500.0),
+            ("max_pending", 8),
         ])
         par = {x.name: x.value for x in p}
         if not par["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
         if par["cost_mode"] not in ("tracking", "interaction_torque"):
             raise ValueError(f"cost_mode must be 'tracking' or 'interaction_torque', got {par['cost_mode']!r}")
+        # The key first: without it nothing this node publishes would be accepted.
+        from hexo_common.ros_signing import signer_from_node
+        from hexo_common.signing import LINK_ADAPTER
+        self.signer = signer_from_node(self, LINK_ADAPTER)          # raises SigningKeyError (a ValueError)
+        self.par = par
         self.model = promp_io.load(par["model_file"])
         self.cost_mode = par["cost_mode"]
         self.state_file = par["state_file"]
@@ -133,16 +186,23 @@ class PibbAdapterNode(Node):
             self.get_logger().info(f"resumed from {self.state_file}: " + ", ".join(
                 f"{leg} {a.updates} updates" for leg, a in self.active.items()))
         self.buffers = {leg: _LegBuffer() for leg in self.adapters}
+        self.guard = InputGuard(self)
+        self.joint_gate = StampGate(par["future_tolerance"], par["max_age"], par["jump_back"])
+        self.event_gates = {leg: StampGate(par["future_tolerance"], par["max_event_age"], math.inf)
+                            for leg in self.adapters}
+        self.last_arrival = -math.inf
         self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0,
-                         "samples_out_of_order": 0}
+                         "time_jumps": 0}
         self.last_refusal = ""
+        self.last_jump = ""
         self.version = sum(a.updates for a in self.adapters.values())
         self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], RELIABLE)
         self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(JointState, par["joint_states_topic"], self.on_joints, sensor_qos())
-        self.create_subscription(GaitEvent, par["events_topic"], self.on_event, RELIABLE)
-        self.create_timer(1.0, self.on_diagnostics)
+        self.create_subscription(JointState, par["joint_states_topic"], self.guard.wrap(self.on_joints), sensor_qos())
+        self.create_subscription(GaitEvent, par["events_topic"], self.guard.wrap(self.on_event), RELIABLE)
+        self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))
+        self._jump_handle = on_backward_jump(self, self.guard.wrap(self.reset, "on_clock_jump"))
         self.get_logger().info(
             f"PI^BB adapter: cost_mode {self.cost_mode}, model {par['model_file']}, "
             f"state {self.state_file or '(not persisted)'}, K={par['num_rollouts']}, E={par['num_steps']}, "
@@ -155,35 +215,74 @@ class PibbAdapterNode(Node):
                                      else self.adapters[leg].weights)
 
     # ------------------------------------------------------------------ inputs
+    def reset(self, why: str) -> None:
+        """After a backward time jump: every leg's partial cycle and pending heel strikes are
+        dropped (a cycle must never span the jump); the next accepted strike opens a new cycle."""
+        dropped = {leg: buf.clear() for leg, buf in self.buffers.items()}
+        self.joint_gate.reset()
+        for gate in self.event_gates.values():
+            gate.reset()
+        self.last_arrival = -math.inf
+        self.counters["time_jumps"] += 1
+        self.last_jump = why
+        self.get_logger().warn(f"time jump ({why}): partial cycles dropped, pending heel strikes dropped "
+                               f"({', '.join(f'{leg} {n}' for leg, n in dropped.items())})",
+                               throttle_duration_sec=1.0)
+
     def on_joints(self, msg: JointState) -> None:
         t = to_sec(msg.header.stamp)
-        names = list(msg.name)
+        now = now_sec(self)
+        if now < self.last_arrival - 0.1:
+            self.reset(f"node clock {now:.3f} s is before the last joint sample's arrival {self.last_arrival:.3f} s")
         try:
-            order = [names.index(j) for j in self.joints]
-        except ValueError:
-            self.get_logger().warn(f"joint state without all joints {self.joints}: {names}", throttle_duration_sec=5.0)
+            pos, eff = select_joint_sample(msg.name, msg.position, msg.effort, self.joints,
+                                           max_position=self.par["max_position"], max_effort=self.par["max_effort"],
+                                           need_effort=self.black_box)
+        except SampleRejected as why:
+            self.guard.reject(why.reason, str(why))
             return
-        pos = np.asarray(msg.position, dtype=float)
-        eff = np.asarray(msg.effort, dtype=float) if len(msg.effort) == len(names) else np.full(len(names), np.nan)
+        reason = self.joint_gate.check(t, now)
+        if reason == "time_jump":
+            self.reset(f"joint state stamp went back from {self.joint_gate.last:.3f} to {t:.3f} s")
+            reason = self.joint_gate.check(t, now)
+        if reason is not None:
+            # out_of_order includes a repeated stamp (a bridge stamping on a coarse /clock, a
+            # replayed burst): keep the first, so a cycle's time axis stays strictly increasing.
+            self.guard.reject(reason, f"joint state stamp {t:.3f} s at clock {now:.3f} s")
+            return
+        self.joint_gate.accept(t)
+        self.last_arrival = now
         self.counters["samples"] += 1
         for leg, buf in self.buffers.items():
-            if buf.times and t <= buf.times[-1]:
-                # Same or older stamp (a bridge stamping on a coarse /clock, a replayed burst):
-                # keep the first, so a cycle's time axis stays strictly increasing.
-                self.counters["samples_out_of_order"] += 1
-                continue
-            idx = [order[i] for i in self.leg_index[leg]]
+            idx = self.leg_index[leg]
             buf.times.append(t)
             buf.positions.append(pos[idx])
             buf.efforts.append(eff[idx])
             self._process_pending(leg, t)
 
     def on_event(self, msg: GaitEvent) -> None:
+        if msg.leg not in ("left", "right"):
+            self.guard.reject("unknown_leg", f"gait event for leg {msg.leg[:40]!r}")
+            return
+        if msg.type not in (GaitEvent.HEEL_STRIKE, GaitEvent.TOE_OFF):
+            self.guard.reject("unknown_event_type", f"gait event type {msg.type}")
+            return
         if msg.type != GaitEvent.HEEL_STRIKE or not msg.accepted or msg.leg not in self.buffers:
             self.counters["events_ignored"] += 1
             return
+        strike = to_sec(msg.event_time)
+        gate = self.event_gates[msg.leg]
+        reason = gate.check(strike, now_sec(self))
+        if reason is not None:
+            self.guard.reject(reason, f"{msg.leg} heel strike at {strike:.3f} s, clock {now_sec(self):.3f} s")
+            return
+        gate.accept(strike)
         buf = self.buffers[msg.leg]
-        buf.pending.append((to_sec(msg.event_time), int(msg.cycle_index), bool(msg.cycle_valid)))
+        if len(buf.pending) >= int(self.par["max_pending"]):
+            old = buf.pending.pop(0)
+            self.guard.reject("pending_overflow", f"{msg.leg}: heel strike at {old[0]:.3f} s dropped "
+                              f"(no joint data up to it yet)")
+        buf.pending.append((strike, int(msg.cycle_index), bool(msg.cycle_valid)))
         self._process_pending(msg.leg, buf.times[-1] if buf.times else -np.inf)
 
     def _process_pending(self, leg: str, latest: float) -> None:
@@ -266,7 +365,8 @@ class PibbAdapterNode(Node):
         msg.mean = np.asarray(weights, dtype=float).tolist()
         msg.update_count = self.active[leg].updates
         msg.version = self.version
-        self.pub_w.publish(msg)
+        from hexo_common.ros_signing import sign_message
+        self.pub_w.publish(sign_message(self.signer, msg))
 
     def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust):
         r = AdaptationReport()
@@ -287,12 +387,13 @@ class PibbAdapterNode(Node):
                                torque=self.torque if self.black_box else None)
 
     def on_diagnostics(self) -> None:
-        level = DiagnosticStatus.WARN if self.counters["cycles_refused"] else DiagnosticStatus.OK
+        level = DiagnosticStatus.WARN if (self.counters["cycles_refused"] or self.guard.total
+                                          or self.counters["time_jumps"]) else DiagnosticStatus.OK
         values = {**self.counters, "state_file": self.state_file or "(not persisted)", "resumed": self.resumed,
-                  "last_refusal": self.last_refusal,
+                  "last_refusal": self.last_refusal, **self.guard.values(), "last_time_jump": self.last_jump,
                   **{f"{leg}.updates": a.updates for leg, a in self.adapters.items()}}
         self.pub_diag.publish(diagnostic(self, "hexo_motion: pibb_adapter", level,
-                                         self.last_refusal or "ok", values))
+                                         self.guard.last or self.last_refusal or "ok", values))
 
     def close(self) -> None:
         if self.counters["updates"]:
