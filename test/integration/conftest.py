@@ -16,8 +16,13 @@ from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def domain_env():
-    return ros_env(domain_id=random.Random(os.getpid() * 7).randrange(120, 230))
+def domain_env(tmp_path_factory):
+    """The graph's environment: a DDS domain of this session and a command signing key of its own
+    (HEXO_KEY_FILE: the bridge, the generator and the adapter refuse to start without one)."""
+    from hexo_common.signing import create_key_file
+    key = tmp_path_factory.mktemp("key") / "command.key"
+    create_key_file(str(key))
+    return ros_env(domain_id=random.Random(os.getpid() * 7).randrange(120, 230), extra={"HEXO_KEY_FILE": str(key)})
 
 
 @pytest.fixture(scope="session")

@@ -40,8 +40,10 @@ def test_a_node_takes_the_params_file_and_a_model_from_the_command_line(tmp_path
     from hexo_live_model import training_model_file
     from hexo_motion.demo.processes import NodeProcess, ros_env
 
+    from hexo_common.signing import create_key_file
     model = training_model_file(tmp_path)
-    env = ros_env(domain_id=os.getpid() % 50 + 150)
+    create_key_file(str(tmp_path / "command.key"))       # the adapter signs its weights
+    env = ros_env(domain_id=os.getpid() % 50 + 150, extra={"HEXO_KEY_FILE": str(tmp_path / "command.key")})
     proc = NodeProcess.node("hexo_motion", "pibb_adapter", tmp_path, env,
                             params={"model_file": str(model), "pibb_adapter:cost_mode": "interaction_torque"},
                             args=["--ros-args", "--params-file", str(REPO / "config" / "hexo_motion.yaml")])
