@@ -1,15 +1,37 @@
-"""Reference generator: the ProMP mean per leg phase, continuity at hand-overs, hold, limits."""
+"""Reference generator: the ProMP mean per leg phase, continuity at hand-overs, hold, and the motion
+envelope on every emitted sample whatever the inputs (phase jumps, holds, resumes, weights, NaN,
+clock jumps)."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
 from hexo_motion.core.basis import VonMisesBasis
 from hexo_motion.core.reference_generator import STATUS_HOLD, STATUS_LIMITED, STATUS_OK, ReferenceGenerator
-from hexo_motion.core.safety import JointLimits, TrustRegion
+from hexo_common.joint_limits import JointLimit, JointLimits
+from hexo_motion.core.safety import TrustRegion
 
 JOINTS = ["left_hip", "left_knee", "right_hip", "right_knee"]
 LEGS = {"left_hip": "left", "left_knee": "left", "right_hip": "right", "right_knee": "right"}
 N, H = 8, 0.3
+DT = 0.002
+
+
+def _limits(pmin, pmax, vmax, amax=(400.0, 600.0, 400.0, 600.0), names=JOINTS):
+    return JointLimits([JointLimit(j, lo, hi, v, a) for j, lo, hi, v, a in zip(names, pmin, pmax, vmax, amax)])
+
+
+WIDE = _limits([-1.0, -0.1, -1.0, -0.1], [1.5, 1.8, 1.5, 1.8], [8.0, 12.0, 8.0, 12.0])
+
+
+def assert_envelope(refs, gen, tol=1e-9):
+    """Every emitted sample within the generator's envelope, computed from the positions alone."""
+    env = gen.envelope
+    pos = np.array([r.position for r in refs])
+    assert np.all(pos >= env.position_min - tol) and np.all(pos <= env.position_max + tol)
+    v = np.diff(pos, axis=0) / env.dt
+    assert np.all(np.abs(v) <= env.velocity_max + tol), np.abs(v).max(axis=0)
+    a = np.diff(v, axis=0) / env.dt
+    assert np.all(np.abs(a) <= env.acceleration_max * (1 + 1e-9) + 1e-6), np.abs(a).max(axis=0)
 
 
 def _weights(rng):
@@ -21,7 +43,7 @@ def _weights(rng):
 
 def _generator(limits=None, **kw):
     rng = np.random.default_rng(3)
-    limits = limits or JointLimits(JOINTS, [-1.0, -0.1, -1.0, -0.1], [1.5, 1.8, 1.5, 1.8], [8.0, 12.0, 8.0, 12.0])
+    limits = limits or WIDE
     return ReferenceGenerator(JOINTS, LEGS, VonMisesBasis(N, H), _weights(rng), 0.01 * np.eye(4 * N), limits, **kw)
 
 
@@ -98,11 +120,13 @@ def test_new_weights_and_phase_reanchoring_keep_position_and_velocity_continuous
     assert gen.counters["weights_adopted"] == 1
     assert gen.counters["heel_strikes"] >= 2
     step, accel = _max_step(refs)
-    _, _, jumpy = _handover_walk(blend_phase=1e-3)        # (almost) no blending: the counterfactual
+    jumpy_gen, _, jumpy = _handover_walk(blend_phase=1e-3)   # (almost) no blending: the counterfactual
     jump_step, jump_accel = _max_step(jumpy)
-    assert jump_step > 0.15                               # the hand-over really is a jump unblended
+    assert jumpy_gen.counters["limited_samples"] > 0      # unblended, the hand-over is a jump the envelope stops
+    assert gen.counters["limited_samples"] == 0           # blended, nothing to stop
+    assert_envelope(jumpy, jumpy_gen)
     assert step < 3 * baseline_step                       # blended: no sample moves more than walking does
-    assert accel < jump_accel / 4                         # and velocity changes smoothly
+    assert accel < jump_accel / 2                         # and velocity changes smoothly
     # After the blend the new weights are in use exactly.
     z = (2.998 % 1.0) / 1.1
     np.testing.assert_allclose(refs[-1].position[0], shifted[:N] @ _manual_phi(z), atol=1e-9)
@@ -131,9 +155,12 @@ def test_weights_arriving_just_after_a_heel_strike_are_adopted_at_once_and_blend
     assert gen.counters["weights_adopted"] == 1
     # Continuous at the switch (one 2 ms step of walking), then the new weights exactly.
     assert np.abs(after.position[:2] - before.position[:2]).max() < 0.02
-    gen.set_phase("left", 0.3, 1.0, 1.3)
-    gen.set_phase("right", 0.8, 1.0, 1.3)
-    np.testing.assert_allclose(gen.reference(1.3).position[0], new[:N] @ _manual_phi(0.3), atol=1e-9)
+    for k in range(1, 140):
+        t = 1.022 + k * DT
+        gen.set_phase("left", t - 1.0, 1.0, t)
+        gen.set_phase("right", t - 0.5, 1.0, t)
+        last = gen.reference(t)
+    np.testing.assert_allclose(last.position[0], new[:N] @ _manual_phi(1.022 + 139 * DT - 1.0), atol=1e-9)
 
 
 def test_invalid_weights_are_rejected_with_a_reason():
@@ -157,43 +184,131 @@ def test_trust_region_projects_far_weights_onto_its_boundary():
     assert not clipped and np.allclose(inside, 1.0)
 
 
-def test_stale_phase_holds_the_last_reference_and_resumes_smoothly():
+def test_stale_phase_brakes_to_a_hold_and_resumes_within_the_envelope():
     gen = _generator()
     refs = _walk(gen, 0.4)
     last = refs[-1].position.copy()
-    held = gen.reference(0.4 + 0.2)            # no phase for 0.2 s > stale_timeout
-    assert held.status == STATUS_HOLD
-    np.testing.assert_allclose(held.position, last)
-    np.testing.assert_allclose(held.velocity, 0.0)
+    held = [gen.reference(0.4 + 0.2 + k * DT) for k in range(100)]      # no phase for >= 0.2 s > stale_timeout
+    assert all(r.status == STATUS_HOLD for r in held)
     assert gen.counters["stale_holds"] == 2    # both legs went stale
-    gen.set_phase("left", 0.7, 1.0, 0.7)
-    gen.set_phase("right", 0.2, 1.0, 0.7)
-    resumed = gen.reference(0.7)
-    assert resumed.status == STATUS_OK
-    np.testing.assert_allclose(resumed.position, last, atol=1e-12)
+    # Braked from walking speed to a stop near the last reference, then held still.
+    np.testing.assert_allclose(held[-1].velocity, 0.0, atol=1e-12)
+    np.testing.assert_allclose(held[-1].position, held[-2].position, atol=1e-12)
+    assert np.abs(held[-1].position - last).max() < 0.1
+    # The phase returns far from where it stopped: the reference converges back, bounded.
+    resumed = []
+    for k in range(400):
+        t = 0.8 + k * DT
+        gen.set_phase("left", (0.7 + t - 0.8) % 1.0, 1.0, t)
+        gen.set_phase("right", (0.2 + t - 0.8) % 1.0, 1.0, t)
+        resumed.append(gen.reference(t))
+    assert resumed[0].status != STATUS_HOLD
+    assert_envelope(refs + held + resumed, gen)
+    W = gen.mean_weights.reshape(4, N)
+    z = (0.7 + 399 * DT) % 1.0
+    np.testing.assert_allclose(resumed[-1].position[0], W[0] @ _manual_phi(z), atol=1e-9)   # back on the ProMP
+
+
+def test_a_hold_then_a_far_resume_never_steps():
+    """The issue's case: a hold, then a resume 1 rad away, must not move a knee 1 rad in 2 ms."""
+    gen = _generator()
+    refs = _walk(gen, 0.3)
+    refs += [gen.reference(0.3 + 0.15 + k * DT) for k in range(50)]       # stale: hold
+    gen.set_phase("left", 0.55, 1.0, 0.55)                                # resume at a far phase
+    gen.set_phase("right", 0.05, 1.0, 0.55)
+    refs += [gen.reference(0.55 + k * DT) for k in range(1)]
+    for k in range(1, 300):
+        t = 0.55 + k * DT
+        gen.set_phase("left", 0.55 + k * DT, 1.0, t)
+        gen.set_phase("right", 0.05 + k * DT, 1.0, t)
+        refs.append(gen.reference(t))
+    assert_envelope(refs, gen)
+
+
+def test_phase_stamped_in_the_future_holds_and_is_counted():
+    gen = _generator()
+    refs = _walk(gen, 0.2)
+    gen.set_phase("left", 0.3, 1.0, 0.2 + 5.0)                 # five seconds ahead of the node clock
+    out = [gen.reference(0.2 + k * DT) for k in range(1, 60)]
+    assert all(r.status == STATUS_HOLD for r in out)
+    assert gen.counters["future_stamps"] > 0
+    assert_envelope(refs + out, gen)
+
+
+def test_backward_clock_jump_holds_until_a_new_phase_arrives():
+    gen = _generator()
+    refs = _walk(gen, 1.0)
+    out = [gen.reference(0.1 + k * DT) for k in range(30)]      # the clock went back 0.9 s
+    assert gen.counters["clock_jumps"] == 1
+    assert all(r.status == STATUS_HOLD for r in out)
+    for k in range(30, 300):                                     # phase resumes on the new time base
+        t = 0.1 + k * DT
+        gen.set_phase("left", t % 1.0, 1.0, t)
+        gen.set_phase("right", (t + 0.5) % 1.0, 1.0, t)
+        out.append(gen.reference(t))
+    assert out[-1].status == STATUS_OK
+    assert_envelope(refs + out, gen)
+
+
+def test_joint_limits_are_applied_by_name_whatever_the_model_order():
+    order = ["left_knee", "left_hip", "right_knee", "right_hip"]
+    limits = _limits([-0.3, 0.0, -0.3, 0.0], [0.6, 1.2, 0.6, 1.2], [3.0, 6.0, 3.0, 6.0])
+    rng = np.random.default_rng(3)
+    gen = ReferenceGenerator(order, LEGS, VonMisesBasis(N, H), _weights(rng), 0.01 * np.eye(4 * N), limits)
+    assert list(gen.envelope.position_max) == [1.2, 0.6, 1.2, 0.6]     # each joint's own limits
+    with pytest.raises(ValueError, match="no joint limits for joint 'left_ankle'"):
+        ReferenceGenerator(["left_ankle", "left_hip"], {"left_ankle": "left", "left_hip": "left"},
+                           VonMisesBasis(N, H), np.zeros(2 * N), 0.01 * np.eye(2 * N), limits)
+
+
+phase_event = st.tuples(
+    st.sampled_from(["left", "right"]),
+    st.one_of(st.floats(-0.5, 1.5), st.just(float("nan")), st.floats(0.0, 0.999)),
+    st.one_of(st.floats(-1.0, 5.0), st.just(float("inf"))),
+    st.floats(-2.0, 2.0),                      # stamp offset from now (s): future, past, jumps
+    st.booleans())
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1),
+       steps=st.lists(st.tuples(st.lists(phase_event, max_size=3),
+                                st.one_of(st.none(), st.tuples(st.sampled_from(["left", "right"]),
+                                                               st.one_of(st.floats(-100, 100), st.just(float("nan"))),
+                                                               st.integers(0, 2 * N + 1))),
+                                st.floats(-0.5, 0.5)),                   # clock step (can go back)
+                      min_size=1, max_size=120))
+def test_every_sample_stays_in_the_envelope_for_arbitrary_inputs(seed, steps):
+    """Arbitrary phases (NaN, out of range, future/past stamps), weights (huge, NaN, wrong size)
+    and a clock that jumps back and forth: no emitted sample leaves the envelope."""
+    gen = _generator(trust_radius=1e6)
+    rng = np.random.default_rng(seed)
+    _walk(gen, 0.05)
+    refs, now = [], 0.05
+    for phases, weights, dt in steps:
+        now += dt if rng.random() < 0.3 else DT
+        for leg, z, rate, off, valid in phases:
+            gen.set_phase(leg, z, rate, now + off, valid)
+        if weights is not None:
+            leg, scale, size = weights
+            gen.set_weights(leg, scale * rng.standard_normal(size))
+        ref = gen.reference(now)
+        if ref is not None:
+            refs.append(ref)
+    if len(refs) > 2:
+        assert_envelope(refs, gen)
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.floats(0.3, 3.0))
 def test_references_never_exceed_limits_even_with_adversarial_weights(seed, period):
-    limits = JointLimits(JOINTS, [-0.3, 0.0, -0.3, 0.0], [0.6, 1.2, 0.6, 1.2], [3.0, 6.0, 3.0, 6.0])
+    limits = _limits([-0.3, 0.0, -0.3, 0.0], [0.6, 1.2, 0.6, 1.2], [3.0, 6.0, 3.0, 6.0])
     gen = _generator(limits=limits, trust_radius=1e6)       # let the weights through: limits must hold
     rng = np.random.default_rng(seed)
     events = {k: (lambda g, w=rng.normal(0, 50, 2 * N), leg=("left", "right")[k % 2]: g.set_weights(leg, w))
               for k in range(0, 1500, 97)}
     refs = _walk(gen, 3.0, period_left=period, period_right=period * 1.1, events=events)
-    pos = np.array([r.position for r in refs])
     vel = np.array([r.velocity for r in refs])
-    assert np.all(pos >= limits.position_min) and np.all(pos <= limits.position_max)
-    assert np.all(np.abs(vel) <= limits.velocity_max)
+    assert_envelope(refs, gen)
+    assert np.all(np.abs(vel) <= gen.envelope.velocity_max)
     assert any(r.status == STATUS_LIMITED for r in refs)
     assert gen.counters["limited_samples"] > 0
-
-
-def test_limits_config_errors_name_the_problem():
-    with pytest.raises(ValueError, match="position_min must be below"):
-        JointLimits(["a"], [1.0], [0.0], [1.0])
-    with pytest.raises(ValueError, match="expected 2"):
-        JointLimits(["a", "b"], [0.0], [1.0, 1.0], [1.0, 1.0])
-    with pytest.raises(ValueError, match="missing for joints"):
-        JointLimits.from_dict(["a", "b"], {"a": {"position_min": 0, "position_max": 1, "velocity_max": 1}})

@@ -32,6 +32,7 @@ CAN bridge right before a command frame is encoded, from the joint's measured po
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Sequence
 
 import numpy as np
@@ -39,20 +40,24 @@ import numpy as np
 from .joint_limits import JointLimits
 
 
-def stopping_distance(v: np.ndarray, u: np.ndarray | float, dt: float) -> np.ndarray:
-    """Distance covered from velocity `v` (rad/s) when every later step changes the velocity by
-    `u` (rad/s) toward zero, including this step's own move v*dt: S(v) = dt (n+1)(|v| - u n/2),
+def stopping_distance(v: float, u: float, dt: float) -> float:
+    """Distance (rad) covered from velocity `v` (rad/s) when every later step changes the velocity
+    by `u` (rad/s) toward zero, including this step's own move v*dt: S(v) = dt (n+1)(|v| - u n/2),
     n = floor(|v|/u), signed like v."""
-    a = np.abs(v)
-    n = np.floor(a / u)
-    return np.sign(v) * dt * (n + 1.0) * (a - u * n / 2.0)
+    a = abs(v)
+    n = math.floor(a / u)
+    return math.copysign(dt * (n + 1.0) * (a - u * n / 2.0), v)
 
 
-def velocity_for_distance(d: np.ndarray, u: np.ndarray | float, dt: float) -> np.ndarray:
-    """Inverse of `stopping_distance` in v: the velocity whose stopping distance is `d` (rad)."""
-    a = np.abs(d)
-    n = np.floor((np.sqrt(1.0 + 8.0 * a / (dt * u)) - 1.0) / 2.0)
-    return np.sign(d) * (a / (dt * (n + 1.0)) + u * n / 2.0)
+def velocity_for_distance(d: float, u: float, dt: float) -> float:
+    """Inverse of `stopping_distance` in v: the velocity (rad/s) whose stopping distance is `d` (rad)."""
+    a = abs(d)
+    n = math.floor((math.sqrt(1.0 + 8.0 * a / (dt * u)) - 1.0) / 2.0)
+    return math.copysign(a / (dt * (n + 1.0)) + u * n / 2.0, d)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
 
 
 @dataclasses.dataclass
@@ -89,63 +94,82 @@ class MotionEnvelope:
         self.velocity_max, self.acceleration_max = arr["velocity_max"], arr["acceleration_max"]
         self.dt = float(dt)
         self.lookahead = float(lookahead)
-        self._u = self.acceleration_max * self.dt                 # velocity change per sample
-        self._u_plan = self._u * self.lookahead
-        self.position: np.ndarray | None = None
-        self.velocity = np.zeros(len(self.joint_names))
+        u = self.acceleration_max * self.dt                       # velocity change per sample
+        # Per joint (pmin, pmax, vmax, u, u_plan) as floats: the step runs at 200-500 Hz, on 4 joints.
+        self._joint = [tuple(float(x) for x in row) for row in
+                       zip(self.position_min, self.position_max, self.velocity_max, u, u * self.lookahead)]
+        self._q: list[float] | None = None
+        self._v: list[float] = [0.0] * len(self.joint_names)
         self.limited_samples = 0
 
     @property
-    def started(self) -> bool:
-        return self.position is not None
+    def position(self) -> np.ndarray | None:
+        """Last commanded position per joint (rad); None before `reset`."""
+        return None if self._q is None else np.array(self._q)
 
-    def reset(self, position: Sequence[float], velocity: Sequence[float] | None = None) -> None:
+    @property
+    def velocity(self) -> np.ndarray:
+        """Last commanded velocity per joint, (q_k - q_(k-1)) / dt (rad/s)."""
+        return np.array(self._v)
+
+    @property
+    def started(self) -> bool:
+        return self._q is not None
+
+    def reset(self, position: Sequence[float], velocity: Sequence[float] | None = None) -> EnvelopeStep:
         """Start (or restart) from `position` (rad) moving at `velocity` (rad/s, default 0): the
         joint's measured or currently commanded state. Clipped into the limits; a non-finite
-        position is refused (ValueError), a non-finite velocity counts as 0."""
+        position is refused (ValueError), a non-finite velocity counts as 0. Returns the start
+        state as sample 0 (limited where it had to be clipped)."""
         q = np.asarray(position, dtype=float).reshape(-1)
         if q.shape != (len(self.joint_names),) or not np.all(np.isfinite(q)):
             raise ValueError(f"envelope reset needs {len(self.joint_names)} finite positions, got {list(q)}")
         v = np.zeros_like(q) if velocity is None else np.asarray(velocity, dtype=float).reshape(-1)
         if v.shape != q.shape:
             raise ValueError(f"envelope reset: {v.size} velocities for {q.size} joints")
-        v = np.clip(np.where(np.isfinite(v), v, 0.0), -self.velocity_max, self.velocity_max)
-        self.position = np.clip(q, self.position_min, self.position_max)
-        # The state must be able to stop inside the range (the invariant `step` keeps).
-        v_hi = velocity_for_distance(self.position_max - self.position, self._u, self.dt)
-        v_lo = velocity_for_distance(self.position_min - self.position, self._u, self.dt)
-        self.velocity = np.clip(v, v_lo, v_hi)
+        v = np.where(np.isfinite(v), v, 0.0)
+        self._q, self._v = [], []
+        for j, (pmin, pmax, vmax, u, _) in enumerate(self._joint):
+            qj = _clip(float(q[j]), pmin, pmax)
+            # The state must be able to stop inside the range (the invariant `step` keeps).
+            lo = max(-vmax, velocity_for_distance(pmin - qj, u, self.dt))
+            hi = min(vmax, velocity_for_distance(pmax - qj, u, self.dt))
+            self._q.append(qj)
+            self._v.append(_clip(float(v[j]), lo, hi))
+        return EnvelopeStep(np.array(self._q), np.array(self._v), np.abs(np.array(self._q) - q) > 1e-12)
 
     def step(self, target: Sequence[float], target_velocity: Sequence[float] | None = None) -> EnvelopeStep:
         """The next commanded sample toward `target` (rad); `target_velocity` (rad/s) is the target's
         own rate (feed-forward; default 0). Non-finite entries: that joint brakes to a stop.
         Raises RuntimeError before `reset`, ValueError for a wrong array length."""
-        if self.position is None:
+        if self._q is None:
             raise RuntimeError("MotionEnvelope.step before reset(): the envelope must start from a known position")
         J = len(self.joint_names)
         r = np.asarray(target, dtype=float).reshape(-1)
         vr = np.zeros(J) if target_velocity is None else np.asarray(target_velocity, dtype=float).reshape(-1)
         if r.shape != (J,) or vr.shape != (J,):
             raise ValueError(f"envelope step needs {J} targets and velocities, got {r.size} and {vr.size}")
-        q, v, dt, u = self.position, self.velocity, self.dt, self._u
-        finite = np.isfinite(r)
-        r_in = np.clip(np.where(finite, r, q), self.position_min, self.position_max)
-        vr = np.clip(np.where(np.isfinite(vr) & finite, vr, 0.0), -self.velocity_max, self.velocity_max)
-        # Wanted velocity: follow the target's velocity and close the error, braking-aware.
-        error = r_in - q - vr * dt
-        wanted = np.where(finite, vr + velocity_for_distance(error, self._u_plan, dt), 0.0)
-        # Allowed velocities: acceleration, velocity and stop-inside-the-range bounds.
-        lo = np.maximum(np.maximum(v - u, -self.velocity_max),
-                        velocity_for_distance(self.position_min - q, u, dt))
-        hi = np.minimum(np.minimum(v + u, self.velocity_max),
-                        velocity_for_distance(self.position_max - q, u, dt))
-        brake = np.clip(0.0, np.maximum(v - u, -self.velocity_max), np.minimum(v + u, self.velocity_max))
-        v_next = np.where(lo <= hi, np.clip(wanted, lo, np.maximum(lo, hi)), brake)
-        q_next = np.clip(q + v_next * dt, self.position_min, self.position_max)
-        v_next = (q_next - q) / dt
-        asked = np.where(finite, r, np.nan)
-        limited = ~finite | (np.abs(q_next - asked) > 1e-9)
-        self.position, self.velocity = q_next, v_next
-        if limited.any():
+        dt = self.dt
+        q_out, v_out, limited = [0.0] * J, [0.0] * J, [False] * J
+        for j, (pmin, pmax, vmax, u, u_plan) in enumerate(self._joint):
+            q, v = self._q[j], self._v[j]
+            rj, vrj = float(r[j]), float(vr[j])
+            finite = math.isfinite(rj)
+            if finite:
+                vrj = _clip(vrj, -vmax, vmax) if math.isfinite(vrj) else 0.0
+                # Wanted: follow the target's velocity and close the error, braking-aware.
+                wanted = vrj + velocity_for_distance(_clip(rj, pmin, pmax) - q - vrj * dt, u_plan, dt)
+            else:
+                wanted = 0.0                                   # brake to a stop where it is
+            # Allowed: acceleration, velocity, and stop-inside-the-range bounds.
+            acc_lo, acc_hi = max(v - u, -vmax), min(v + u, vmax)
+            lo = max(acc_lo, velocity_for_distance(pmin - q, u, dt))
+            hi = min(acc_hi, velocity_for_distance(pmax - q, u, dt))
+            v_next = _clip(wanted, lo, hi) if lo <= hi else _clip(0.0, acc_lo, acc_hi)
+            q_next = _clip(q + v_next * dt, pmin, pmax)
+            q_out[j], v_out[j] = q_next, (q_next - q) / dt
+            limited[j] = not finite or abs(q_next - rj) > 1e-9
+        self._q, self._v = q_out, v_out
+        if any(limited):
             self.limited_samples += 1
-        return EnvelopeStep(q_next.copy(), v_next.copy(), limited)
+        return EnvelopeStep(np.array(q_out), np.array(v_out), np.array(limited))

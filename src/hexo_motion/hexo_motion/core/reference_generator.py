@@ -15,13 +15,20 @@ over `blend_phase` of the new cycle:
 s(0) = s'(0) = 0 and s(1) = 1, s'(1) = 0, so position and velocity are continuous at the heel
 strike and at the end of the blend. The same blend is used when a held reference resumes.
 
-Safety (always on): adopted weights are pulled into the trust region (Mahalanobis distance from
+Safety (always on). Everything emitted passes through ONE motion envelope
+(hexo_common.envelope.MotionEnvelope, the joint limits by joint name): per sample of period
+`period`, position within the joint's range, |dq| <= velocity_max * period and
+|d2q| <= acceleration_max * period^2, whatever the phase, the weights or the clock do. A leg whose
+phase is stale, invalid, or stamped in the future brakes to a stop where it is commanded now and
+holds (status HOLD); when the phase returns, the reference converges back from the commanded
+position under the same limits (the blend makes that smooth, the envelope makes it bounded).
+Adopted weights are pulled into the trust region (Mahalanobis distance from
 the learned mean <= trust_radius * sqrt(D), D = the leg's weight count: a draw from the learned
 distribution itself lies at about sqrt(D), the simulator's wearers unlike the training set at
 2-3 sqrt(D), runaway or adversarial weights at hundreds; a fixed radius like 3 would forbid
 adapting to anyone new in a 20-dimensional weight space); stale or invalid phase input
-holds the last safe position with zero velocity (status HOLD); joint limits clamp what is emitted
-(status LIMITED). Every intervention is counted in `counters`.
+holds (status HOLD); a sample the envelope had to change is status LIMITED. Every intervention is
+counted in `counters`.
 """
 from __future__ import annotations
 
@@ -29,8 +36,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hexo_common.envelope import MotionEnvelope
+from hexo_common.joint_limits import JointLimits
+
 from .basis import VonMisesBasis
-from .safety import JointLimits, TrustRegion
+from .safety import TrustRegion
 
 STATUS_OK, STATUS_HOLD, STATUS_LIMITED = 0, 1, 2
 
@@ -50,7 +60,7 @@ class Reference:
     velocity: np.ndarray
     sigma: np.ndarray
     status: int
-    limited: np.ndarray          # per joint: clamped by the joint limits this sample
+    limited: np.ndarray          # per joint: changed by the motion envelope this sample
     phase: dict[str, float]
 
 
@@ -82,11 +92,13 @@ class ReferenceGenerator:
     basis: VonMisesBasis
     mean_weights: np.ndarray                # (J*N,) learned mean, stacked joint by joint
     weight_covariance: np.ndarray           # (J*N, J*N) learned covariance (sigma band, trust region)
-    limits: JointLimits
+    limits: JointLimits                     # by joint name (hexo_common.joint_limits)
+    period: float = 0.002                   # s per emitted sample: the envelope's dt (1 / rate)
     trust_radius: float = 5.0               # trust region per leg: Mahalanobis <= trust_radius * sqrt(D)
     blend_phase: float = 0.1
     adopt_window: float = 0.15              # weights arriving before this phase are adopted now
     stale_timeout: float = 0.1              # s without a phase update -> hold
+    future_tolerance: float = 0.02          # s a phase stamp may lie ahead of `now` (else: hold)
     counters: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self):
@@ -94,8 +106,7 @@ class ReferenceGenerator:
         self.mean_weights = np.asarray(self.mean_weights, dtype=float).reshape(-1)
         if self.mean_weights.size != J * n:
             raise ValueError(f"mean weights have {self.mean_weights.size} entries, expected {J * n} = {J} joints x {n} basis")
-        if list(self.limits.joint_names) != list(self.joint_names):
-            raise ValueError(f"joint limits are for {self.limits.joint_names}, generator joints are {self.joint_names}")
+        self.envelope = MotionEnvelope(self.limits, self.joint_names, self.period)   # raises for a joint without limits
         unknown = [j for j in self.joint_names if j not in self.joint_legs]
         if unknown:
             raise ValueError(f"no leg assigned to joints {unknown}")
@@ -113,11 +124,11 @@ class ReferenceGenerator:
             self.trust[leg] = TrustRegion(self.mean_weights[flat], cov[np.ix_(flat, flat)],
                                           self.trust_radius * np.sqrt(flat.size))
         for key in ("heel_strikes", "weights_adopted", "weights_rejected", "trust_projections",
-                    "stale_holds", "limited_samples"):
+                    "stale_holds", "limited_samples", "future_stamps", "clock_jumps", "invalid_phase"):
             self.counters.setdefault(key, 0)
         self._last_position = None
         self._last_velocity = None
-        self._last_stamp = 0.0
+        self._last_stamp = -np.inf
 
     # ----------------------------------------------------------------- inputs
     def leg_weight_size(self, leg: str) -> int:
@@ -154,10 +165,12 @@ class ReferenceGenerator:
         """Feed one gait-phase sample. A drop of the phase marks this leg's heel strike."""
         state = self.legs[leg]
         # rate 0 is valid: the phase is held at its maximum waiting for a late heel strike.
-        good = bool(valid) and np.isfinite(phase) and np.isfinite(rate) and rate >= 0 and 0.0 <= phase < 1.0
+        good = (bool(valid) and np.isfinite(phase) and np.isfinite(rate) and rate >= 0 and 0.0 <= phase < 1.0
+                and np.isfinite(stamp))
         if not good:
+            self.counters["invalid_phase"] += 1
             state.valid = False
-            state.stamp = stamp
+            state.stamp = stamp if np.isfinite(stamp) else -np.inf
             return
         heel_strike = state.seen_valid and phase < state.phase - 0.5
         resumed = state.held
@@ -191,25 +204,61 @@ class ReferenceGenerator:
         q, dq_dz, _ = self._raw(state, state.phase)
         # Where the last emitted reference would be now: continuity in time, not in samples.
         last_v = self._last_velocity[state.joints]
-        last_q = self._last_position[state.joints] + last_v * max(0.0, state.stamp - self._last_stamp)
+        gap = state.stamp - self._last_stamp
+        last_q = self._last_position[state.joints] + last_v * (max(0.0, gap) if np.isfinite(gap) else 0.0)
         state.blend_dq = last_q - q
         state.blend_dv = last_v / state.rate - dq_dz if state.rate > 0 else np.zeros_like(dq_dz)
         state.blend_z0 = state.phase
 
+    def preview(self, points: int):
+        """One cycle of the mean reference with the weights in use, from each leg's present phase
+        (visualisation only; positions clipped into the joint ranges). Returns (times s, positions
+        (points, J), velocities (points, J)), or None while a leg has no running phase."""
+        if not all(s.seen_valid and s.rate > 0 for s in self.legs.values()):
+            return None
+        slowest = min(s.rate for s in self.legs.values())
+        times = np.arange(points) / points / slowest
+        pos, vel = np.zeros((points, len(self.joint_names))), np.zeros((points, len(self.joint_names)))
+        for state in self.legs.values():
+            for k, dt in enumerate(times):
+                q, dq_dz, _ = self._raw(state, (state.phase + state.rate * dt) % 1.0)
+                pos[k, state.joints], vel[k, state.joints] = q, dq_dz * state.rate
+        env = self.envelope
+        return times, np.clip(pos, env.position_min, env.position_max), np.clip(vel, -env.velocity_max, env.velocity_max)
+
+    def on_clock_jump(self) -> None:
+        """Time went backwards (simulation reset, bag loop): every leg's phase is void until a new
+        sample arrives; the legs brake and hold meanwhile. Counted in clock_jumps."""
+        self.counters["clock_jumps"] += 1
+        for state in self.legs.values():
+            state.valid = False
+            state.stamp = -np.inf
+            state.blend_dq = state.blend_dv = None
+            state.held = True                 # the next valid phase resumes through the blend
+        self._last_stamp = -np.inf
+
     def reference(self, now: float) -> Reference | None:
-        """The reference at time `now`, or None before every leg has had a valid phase."""
+        """The reference at time `now` (s, the node clock), or None before every leg has had a
+        valid phase. One call is one sample of the envelope (period `period`)."""
         if not all(s.seen_valid for s in self.legs.values()):
             return None
+        if not np.isfinite(now):
+            raise ValueError(f"reference time must be finite, got {now}")
+        if now < self._last_stamp - self.future_tolerance:
+            self.on_clock_jump()
         J = len(self.joint_names)
         pos, vel, sig = np.zeros(J), np.zeros(J), np.zeros(J)
         status = STATUS_OK
         for leg, state in self.legs.items():
-            fresh = state.valid and (now - state.stamp) <= self.stale_timeout
+            age = now - state.stamp
+            if state.valid and age < -self.future_tolerance:
+                self.counters["future_stamps"] += 1
+            fresh = state.valid and -self.future_tolerance <= age <= self.stale_timeout
             if not fresh:
                 if not state.held:
                     self.counters["stale_holds"] += 1
                     state.held = True
-                pos[state.joints] = self._last_position[state.joints] if self._last_position is not None else self._raw(state, state.phase)[0]
+                pos[state.joints] = np.nan                 # the envelope brakes to a stop and holds
                 vel[state.joints] = 0.0
                 sig[state.joints] = self._raw(state, state.phase)[2]
                 status = STATUS_HOLD
@@ -228,9 +277,18 @@ class ReferenceGenerator:
             pos[state.joints] = q
             vel[state.joints] = dq_dz * state.rate
             sig[state.joints] = sigma
-        pos_c, vel_c, limited = self.limits.clamp(pos, vel)
+        if not self.envelope.started:       # the first sample: where the ProMP is (a held leg: 0, clipped)
+            out = self.envelope.reset(np.where(np.isfinite(pos), pos, 0.0), vel)
+        else:
+            out = self.envelope.step(pos, vel)
+        limited = out.limited & np.isfinite(pos)            # a held joint is HOLD, not LIMITED
+        # Velocity: the ProMP's own derivative where the envelope let the sample through, else the
+        # envelope's (q_k - q_(k-1)) / period; both within +-velocity_max.
+        vmax = self.envelope.velocity_max
+        velocity = np.clip(np.where(out.limited, out.velocity, vel), -vmax, vmax)
         if limited.any():
             self.counters["limited_samples"] += 1
-            status = max(status, STATUS_LIMITED) if status != STATUS_HOLD else status
-        self._last_position, self._last_velocity, self._last_stamp = pos_c, vel_c, now
-        return Reference(now, pos_c, vel_c, sig, status, limited, {l: s.phase for l, s in self.legs.items()})
+            if status != STATUS_HOLD:
+                status = STATUS_LIMITED
+        self._last_position, self._last_velocity, self._last_stamp = out.position, velocity, now
+        return Reference(now, out.position, velocity, sig, status, limited, {l: s.phase for l, s in self.legs.items()})

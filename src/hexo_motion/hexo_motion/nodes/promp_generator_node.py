@@ -2,107 +2,158 @@
 
 Thin shell around core.reference_generator.ReferenceGenerator:
   in   /hexo/gait_phase    hexo_msgs/GaitPhase     (both legs, `leg` field)
-       /hexo/promp_weights hexo_msgs/ProMPWeights  (adapted weights of one leg; adopted at its next heel strike)
-  out  /hexo/reference     hexo_msgs/JointReference at `rate` Hz (default 500): position, velocity, +-sigma
-       /hexo/reference_preview trajectory_msgs/JointTrajectory, one cycle ahead (visualisation; what a
-                           ros2_control JointTrajectoryController could consume)
-       /diagnostics        clamps, trust-region projections, holds, adopted/rejected weights (1 Hz)
+       /hexo/promp_weights hexo_msgs/ProMPWeights  (adapted weights of one leg, SIGNED by the adapter;
+                           adopted at its next heel strike)
+  out  /hexo/reference     hexo_msgs/JointReference at `rate` Hz (default 500), SIGNED (link
+                           LINK_GENERATOR): position, velocity, +-sigma, within the motion envelope
+       /hexo/reference_preview trajectory_msgs/JointTrajectory, one cycle ahead (visualisation)
+       /diagnostics        envelope, holds, clock jumps, adopted/rejected weights by reason (1 Hz)
+
+Parameters: model_file (required), rate, topics, blend_phase, stale_timeout, future_tolerance,
+trust_radius, preview_points, key_file (hexo-keygen; "" = $HEXO_KEY_FILE or the default path) and
+the joint limits `joint_limits.<joint>.<field>` (defaults: the `/**` section of the installed
+config/hexo_motion.yaml). Every age check runs on the node clock (use_sim_time works as is).
+No input message can stop the node: a malformed one is counted by reason and dropped.
 """
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration as RclDuration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from diagnostic_msgs.msg import DiagnosticArray
+from hexo_common.ros_limits import declare_joint_limits
+from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
 from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator
-from ..core.safety import JointLimits
 from .ros_util import diagnostic, now_sec, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
-def leg_of(joint: str) -> str:
+def leg_of(joint: str) -> str | None:
+    """"left"/"right" from a joint name's prefix, None when it has neither."""
     for leg in ("left", "right"):
         if joint.startswith(leg):
             return leg
-    raise ValueError(f"cannot tell the leg of joint {joint!r} (names must start with 'left' or 'right')")
+    return None
+
+
+def _float(lo, hi, text, read_only=True):
+    return ParameterDescriptor(description=text, read_only=read_only,
+                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
 
 
 class PrompGeneratorNode(Node):
     def __init__(self):
         super().__init__("promp_generator")
-        p = self.declare_parameters("", [
-            ("model_file", ""),
-            ("rate", 500.0),
-            ("phase_topic", "/hexo/gait_phase"),
-            ("weights_topic", "/hexo/promp_weights"),
-            ("reference_topic", "/hexo/reference"),
-            ("preview_topic", "/hexo/reference_preview"),
-            ("preview_points", 50),
-            ("blend_phase", 0.1),
-            ("stale_timeout", 0.1),
-            ("trust_radius", 5.0),
-            ("limits.position_min", [-0.5, -0.05, -0.5, -0.05]),
-            ("limits.position_max", [1.2, 1.6, 1.2, 1.6]),
-            ("limits.velocity_max", [6.0, 10.0, 6.0, 10.0]),
-        ])
-        par = {x.name: x.value for x in p}
-        if not par["model_file"]:
+        D = ParameterDescriptor
+        p = {x.name: x.value for x in self.declare_parameters("", [
+            ("model_file", "", D(description="ProMP model file written by hexo-learn (required)", read_only=True)),
+            ("rate", 500.0, _float(50.0, 2000.0, "reference rate (Hz); the envelope's sample period is 1/rate")),
+            ("phase_topic", "/hexo/gait_phase", D(read_only=True)),
+            ("weights_topic", "/hexo/promp_weights", D(read_only=True)),
+            ("reference_topic", "/hexo/reference", D(read_only=True)),
+            ("preview_topic", "/hexo/reference_preview", D(read_only=True)),
+            ("preview_points", 50, D(description="samples of the one-cycle preview", read_only=True,
+                                     integer_range=[IntegerRange(from_value=2, to_value=1000)])),
+            ("blend_phase", 0.1, _float(0.001, 0.999, "fraction of a cycle over which hand-overs are blended")),
+            ("stale_timeout", 0.1, _float(0.001, 10.0, "s without a phase sample -> the leg brakes and holds")),
+            ("future_tolerance", 0.02, _float(0.0, 1.0, "s a phase stamp may lie ahead of the node clock")),
+            ("trust_radius", 5.0, _float(0.1, 1e6, "trust region: Mahalanobis distance <= radius * sqrt(weights per leg)")),
+        ])}
+        if not p["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
-        model = promp_io.load(par["model_file"])
+        model = promp_io.load(p["model_file"])
         joints = list(model.joint_names)
-        limits = JointLimits(joints, par["limits.position_min"], par["limits.position_max"], par["limits.velocity_max"])
+        no_leg = [j for j in joints if leg_of(j) is None]
+        if no_leg:
+            raise ValueError(f"model joints {no_leg}: cannot tell their leg (names must start with 'left' or 'right')")
+        limits = declare_joint_limits(self, joints, "hexo_motion")
+        self.signer = signer_from_node(self, LINK_GENERATOR)
+        self.verifier = verifier_from_node(self)
         self.core = ReferenceGenerator(joints, {j: leg_of(j) for j in joints}, model.basis, model.mean_w,
-                                       model.cov_w, limits, trust_radius=par["trust_radius"],
-                                       blend_phase=par["blend_phase"], stale_timeout=par["stale_timeout"])
+                                       model.cov_w, limits, period=1.0 / p["rate"], trust_radius=p["trust_radius"],
+                                       blend_phase=p["blend_phase"], stale_timeout=p["stale_timeout"],
+                                       future_tolerance=p["future_tolerance"])
         self.joints = joints
-        self.preview_points = int(par["preview_points"])
-        self.pub_ref = self.create_publisher(JointReference, par["reference_topic"], RELIABLE)
-        self.pub_preview = self.create_publisher(JointTrajectory, par["preview_topic"], RELIABLE)
+        self.rejected: collections.Counter = collections.Counter()
+        self.preview_points = int(p["preview_points"])
+        self.pub_ref = self.create_publisher(JointReference, p["reference_topic"], RELIABLE)
+        self.pub_preview = self.create_publisher(JointTrajectory, p["preview_topic"], RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(GaitPhase, par["phase_topic"], self.on_phase, qos_profile_sensor_data)
-        self.create_subscription(ProMPWeights, par["weights_topic"], self.on_weights, RELIABLE)
-        self.create_timer(1.0 / par["rate"], self.on_tick)
+        self.create_subscription(GaitPhase, p["phase_topic"], self.on_phase, qos_profile_sensor_data)
+        self.create_subscription(ProMPWeights, p["weights_topic"], self.on_weights, RELIABLE)
+        self.create_timer(1.0 / p["rate"], self.on_tick)
         self.create_timer(1.0, self.on_diagnostics)
         self.create_timer(0.5, self.on_preview)
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=RclDuration(nanoseconds=-1_000_000)),
+            post_callback=self.on_clock_jump)
         self.published = 0
-        self.get_logger().info(f"ProMP generator: {model!r} from {par['model_file']}, {par['rate']:.0f} Hz")
+        self.get_logger().info(f"ProMP generator: {model!r} from {p['model_file']}, {p['rate']:.0f} Hz, "
+                               f"envelope {limits.to_mapping()}")
+
+    # ------------------------------------------------------------------ inputs
+    def _reject(self, reason: str, text: str) -> None:
+        self.rejected[reason] += 1
+        self.get_logger().warn(f"{text} (rejected: {reason})", throttle_duration_sec=2.0)
 
     def on_phase(self, msg: GaitPhase) -> None:
         if msg.leg not in self.core.legs:
-            self.get_logger().warn(f"phase for unknown leg {msg.leg!r}", throttle_duration_sec=5.0)
+            self._reject("phase_unknown_leg", f"phase for unknown leg {msg.leg!r}")
             return
         self.core.set_phase(msg.leg, msg.phase, msg.phase_rate, to_sec(msg.header.stamp), msg.valid)
 
     def on_weights(self, msg: ProMPWeights) -> None:
-        legs = [msg.leg] if msg.leg else list(self.core.legs)
-        for leg in legs:
-            if leg not in self.core.legs:
-                self.get_logger().error(f"weights for unknown leg {leg!r} refused")
-                return
+        reason = self.verifier.check(msg)
+        if reason is not None:
+            self._reject(f"weights_{reason}", f"weights v{msg.version} with a bad signature")
+            return
+        n = self.core.basis.num_basis
+        names = list(msg.joint_names)
+        if msg.leg and msg.leg not in self.core.legs:
+            self._reject("weights_unknown_leg", f"weights for unknown leg {msg.leg!r}")
+            return
+        if len(set(names)) != len(names) or not set(names) <= set(self.joints):
+            self._reject("weights_joint_names", f"weights for joints {names}: model joints are {self.joints}")
+            return
+        if msg.num_basis != n or len(msg.mean) != len(names) * n:
+            self._reject("weights_size", f"weights of {len(msg.mean)} values for {len(names)} joints x "
+                                         f"{msg.num_basis} basis: the model has {n} basis per joint")
+            return
+        mean = np.asarray(msg.mean, dtype=float).reshape(len(names), n)
+        for leg in [msg.leg] if msg.leg else list(self.core.legs):
             expected = [j for j in self.joints if leg_of(j) == leg]
-            names = [j for j in msg.joint_names if leg_of(j) == leg]
-            if names != expected or msg.num_basis != self.core.basis.num_basis:
-                self.core.counters["weights_rejected"] += 1
-                self.get_logger().error(f"weights for joints {list(msg.joint_names)} x {msg.num_basis} refused: "
-                                        f"model has {expected} x {self.core.basis.num_basis}")
+            if not set(expected) <= set(names):
+                self._reject("weights_joint_names", f"weights for the {leg} leg lack joints "
+                                                    f"{sorted(set(expected) - set(names))}")
                 return
-            n = self.core.basis.num_basis
-            w = np.asarray(msg.mean, dtype=float).reshape(-1, n)
-            rows = [list(msg.joint_names).index(j) for j in expected]
-            ok, reason, dist = self.core.set_weights(leg, w[rows].reshape(-1), version=msg.version)
-            log = self.get_logger().info if ok else self.get_logger().error
-            log(f"weights v{msg.version} for {leg} leg: {reason} (trust distance {dist:.2f})")
+            rows = [names.index(j) for j in expected]
+            ok, why, dist = self.core.set_weights(leg, mean[rows].reshape(-1), version=msg.version)
+            if ok:
+                self.get_logger().info(f"weights v{msg.version} for {leg} leg: {why} (trust distance {dist:.2f})")
+            else:
+                self._reject("weights_values", f"weights v{msg.version} for {leg} leg: {why}")
 
+    def on_clock_jump(self, jump) -> None:
+        self.core.on_clock_jump()
+        self.get_logger().warn(f"clock jumped back by {-jump.delta.nanoseconds * 1e-9:.3f} s: both legs hold "
+                               "until a phase sample on the new time base arrives")
+
+    # ------------------------------------------------------------------ outputs
     def on_tick(self) -> None:
-        now = now_sec(self)
-        ref = self.core.reference(now)
+        ref = self.core.reference(now_sec(self))
         if ref is None:
             return
         msg = JointReference()
@@ -112,38 +163,31 @@ class PrompGeneratorNode(Node):
         msg.velocity = ref.velocity.tolist()
         msg.position_sigma = ref.sigma.tolist()
         msg.status = {STATUS_HOLD: JointReference.HOLD, STATUS_LIMITED: JointReference.LIMITED}.get(ref.status, JointReference.OK)
-        self.pub_ref.publish(msg)
+        self.pub_ref.publish(sign_message(self.signer, msg))
         self.published += 1
 
     def on_preview(self) -> None:
         """One cycle of the mean reference (current weights) from each leg's present phase."""
-        if not all(s.seen_valid and s.rate > 0 for s in self.core.legs.values()):
+        preview = self.core.preview(self.preview_points)
+        if preview is None:
             return
         traj = JointTrajectory()
         traj.header.stamp = self.get_clock().now().to_msg()
         traj.joint_names = self.joints
-        slowest = min(s.rate for s in self.core.legs.values())
-        for k in range(self.preview_points):
-            dt = k / self.preview_points / slowest
-            pt = JointTrajectoryPoint()
-            pos, vel = np.zeros(len(self.joints)), np.zeros(len(self.joints))
-            for state in self.core.legs.values():
-                z = (state.phase + state.rate * dt) % 1.0
-                phi, dphi = self.core.basis.values_and_derivatives(np.array(z))
-                pos[state.joints] = state.weights @ phi
-                vel[state.joints] = state.weights @ dphi * state.rate
-            pos, vel, _ = self.core.limits.clamp(pos, vel)
-            pt.positions, pt.velocities = pos.tolist(), vel.tolist()
-            pt.time_from_start = Duration(sec=int(dt), nanosec=int((dt % 1.0) * 1e9))
+        for dt, pos, vel in zip(*preview):
+            pt = JointTrajectoryPoint(positions=pos.tolist(), velocities=vel.tolist())
+            pt.time_from_start = Duration(sec=int(dt), nanosec=min(int(round((dt % 1.0) * 1e9)), 999_999_999))
             traj.points.append(pt)
         self.pub_preview.publish(traj)
 
     def on_diagnostics(self) -> None:
         c = dict(self.core.counters)
         held = [leg for leg, s in self.core.legs.items() if s.held]
-        level = DiagnosticStatus.WARN if held or c["limited_samples"] else DiagnosticStatus.OK
+        rejected = sum(self.rejected.values())
+        level = DiagnosticStatus.WARN if held or c["limited_samples"] or rejected else DiagnosticStatus.OK
         message = f"holding {held} (stale phase)" if held else "ok"
-        values = {**c, "published": self.published,
+        values = {**c, "published": self.published, "envelope_limited_samples": self.core.envelope.limited_samples,
+                  "rejected": rejected, **{f"rejected_{k}": v for k, v in sorted(self.rejected.items())},
                   **{f"{leg}.weights_version": s.version for leg, s in self.core.legs.items()}}
         self.pub_diag.publish(diagnostic(self, "hexo_motion: promp_generator", level, message, values))
 

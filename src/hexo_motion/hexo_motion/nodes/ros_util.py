@@ -11,6 +11,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from hexo_common.timeconv import seconds_to_sec_nanosec
+
 LEGS = ("left", "right")
 
 
@@ -27,10 +29,8 @@ def to_sec(stamp: Time) -> float:
 
 
 def to_stamp(seconds: float) -> Time:
-    # Round once in integer nanoseconds: rounding the fraction alone turned 1.9999999999 into
-    # (sec=1, nanosec=0), a stamp one second early.
-    ns = int(round(seconds * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = seconds_to_sec_nanosec(seconds)      # carries at the second boundary
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def now_sec(node) -> float:
