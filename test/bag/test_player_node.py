@@ -4,6 +4,10 @@ Checked: every message of the known topics arrives in order and unchanged; the s
 with --rate (only the ratio of spans is bounded, loosely: this machine is shared); /clock
 carries the bag time; an unknown type is skipped with a warning; a truncated bag plays its
 readable part then exits 2 naming the offset; a corrupt file exits 1 with a clear message.
+Command topics (/hexo/reference, /hexo/promp_weights, /hexo/command_sent and any JointReference /
+ProMPWeights / JointCommand topic) are left out by default and said so; naming one in --topics
+without --include-command-topics is refused; with the flag they are played with a note, and a
+receiver's signature check rejects every played reference by its old timestamp.
 """
 import subprocess
 
@@ -180,3 +184,137 @@ def test_loop_repeats_the_bag_until_interrupted(bag):
     positions = [m.position[0] for _, m in listener.of("/play/js")]
     one_pass = [e[2].position[0] for e in events if e[1] == "/play/js"]
     assert positions[:2 * N_JS] == one_pass + one_pass
+
+
+# ---- command topics -------------------------------------------------------------------------
+
+KEY = bytes(range(40, 72))
+N_CMD = 10
+
+
+@pytest.fixture(scope="module")
+def command_bag(tmp_path_factory):
+    """A bag with signed references (signed at recording time T0), weights, a renamed reference topic."""
+    ros_or_skip()
+    from sensor_msgs.msg import JointState
+
+    from hexo_msgs.msg import JointCommand, JointReference, ProMPWeights
+
+    from hexo_common.ros_signing import sign_message
+    from hexo_common.signing import LINK_ADAPTER, LINK_GENERATOR, Signer
+    from hexo_motion.bag import Rosbag2McapWriter
+
+    t_bag = [T0 / 1e9]
+    ref_signer = Signer(KEY, LINK_GENERATOR, clock=lambda: t_bag[0])
+    w_signer = Signer(KEY, LINK_ADAPTER, clock=lambda: t_bag[0])
+    path = tmp_path_factory.mktemp("play_cmd") / "walk"
+    with Rosbag2McapWriter(path) as w:
+        w.add_topic("/play/js", "sensor_msgs/msg/JointState")
+        w.add_topic("/hexo/reference", "hexo_msgs/msg/JointReference")
+        w.add_topic("/hexo/promp_weights", "hexo_msgs/msg/ProMPWeights")
+        w.add_topic("/hexo/command_sent", "hexo_msgs/msg/JointCommand")
+        w.add_topic("/play/ref2", "hexo_msgs/msg/JointReference")
+        for i in range(N_CMD):
+            t = T0 + i * 10_000_000
+            t_bag[0] = t / 1e9
+            w.write_message("/play/js", JointState(name=["left_hip"], position=[i * 0.1]), t)
+            ref = sign_message(ref_signer, JointReference(joint_names=["left_hip"], position=[i * 0.01],
+                                                          velocity=[0.0]))
+            w.write_message("/hexo/reference", ref, t + 1)
+            w.write_message("/play/ref2", ref, t + 2)
+            w.write_message("/hexo/command_sent", JointCommand(), t + 3)
+            if i == 0:
+                w.write_message("/hexo/promp_weights", sign_message(w_signer, ProMPWeights(num_basis=1)), t + 4)
+    return path
+
+
+def _cmd_listener():
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from hexo_msgs.msg import JointCommand, JointReference, ProMPWeights
+
+    return Listener("bag_cmd_listener", [
+        ("/play/js", JointState, QoSProfile(depth=100)),
+        ("/hexo/reference", JointReference, QoSProfile(depth=100)),
+        ("/play/ref2", JointReference, QoSProfile(depth=100)),
+        ("/hexo/promp_weights", ProMPWeights, QoSProfile(depth=100)),
+        ("/hexo/command_sent", JointCommand, QoSProfile(depth=100)),
+    ])
+
+
+def test_select_topics_rules():
+    from hexo_motion.nodes.player_node import TopicSelectionError, build_parser, select_topics
+
+    topics = {"/play/js": "sensor_msgs/msg/JointState", "/hexo/reference": "hexo_msgs/msg/JointReference",
+              "/hexo/promp_weights": "hexo_msgs/msg/ProMPWeights", "/hexo/command_sent": "hexo_msgs/msg/JointCommand",
+              "/play/ref2": "hexo_msgs/msg/JointReference", "/hexo/status": "hexo_msgs/msg/ExoStatus"}
+
+    def sel(*argv):
+        return select_topics(topics, build_parser().parse_args(["bag", *argv]))
+
+    chosen, left = sel()
+    assert chosen == ["/hexo/status", "/play/js"]
+    assert sorted(left) == ["/hexo/command_sent", "/hexo/promp_weights", "/hexo/reference", "/play/ref2"]
+    assert all("--include-command-topics" in why for why in left.values())
+    assert sel("--include-command-topics")[0] == sorted(topics) and sel("--include-command-topics")[1] == {}
+    assert sel("-e", "/play/.*") == (["/play/js"], {"/play/ref2": left["/play/ref2"]})
+    assert sel("-x", "/hexo/.*")[0] == ["/play/js"]
+    assert sel("--include-command-topics", "-x", "/play/.*")[0] == [
+        "/hexo/command_sent", "/hexo/promp_weights", "/hexo/reference", "/hexo/status"]
+    assert sel("--topics", "/play/js", "/hexo/status")[0] == ["/hexo/status", "/play/js"]
+    assert sel("--topics", "/play/ref2", "--include-command-topics")[0] == ["/play/ref2"]
+    for named in ("/hexo/reference", "/play/ref2", "/hexo/command_sent"):
+        with pytest.raises(TopicSelectionError, match="--include-command-topics"):
+            sel("--topics", "/play/js", named)
+    with pytest.raises(TopicSelectionError):   # by name, even when this bag lacks it
+        select_topics({"/play/js": "sensor_msgs/msg/JointState"},
+                      build_parser().parse_args(["bag", "--topics", "/hexo/promp_weights"]))
+
+
+def test_command_topics_are_left_out_by_default_and_said_so(command_bag):
+    listener = _cmd_listener()
+    try:
+        proc = _play(command_bag, "--rate", "5")
+        listener.wait_for(lambda: len(listener.of("/play/js")) >= N_CMD, timeout=5)
+    finally:
+        listener.close()
+    assert proc.returncode == 0, proc.stderr
+    assert len(listener.of("/play/js")) == N_CMD
+    for topic in ("/hexo/reference", "/play/ref2", "/hexo/promp_weights", "/hexo/command_sent"):
+        assert listener.of(topic) == [], topic
+        assert f"{topic}: command topic" in proc.stderr
+    assert "left out" in proc.stderr and "--include-command-topics" in proc.stderr
+    assert "'/hexo/reference'" not in proc.stdout.split("published per topic:")[-1]
+
+
+def test_naming_a_command_topic_without_the_flag_is_refused(command_bag):
+    proc = subprocess.run(node_cmd("player_node", str(command_bag), "--topics", "/play/js", "/hexo/reference"),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "command topic" in proc.stderr and "--include-command-topics" in proc.stderr
+    assert "playing" not in proc.stdout
+
+
+def test_included_command_topics_play_and_receivers_reject_them_by_timestamp(command_bag):
+    from hexo_common.ros_signing import MessageVerifier
+    from hexo_common.signing import Verifier
+
+    listener = _cmd_listener()
+    try:
+        proc = _play(command_bag, "--rate", "5", "--include-command-topics", "-x", "/play/js")
+        listener.wait_for(lambda: len(listener.of("/hexo/reference")) >= N_CMD, timeout=5)
+    finally:
+        listener.close()
+    assert proc.returncode == 0, proc.stderr
+    assert "NOTE: playing command topics" in proc.stderr and "old signature timestamp" in proc.stderr
+    assert listener.of("/play/js") == []                         # --exclude still applies
+    refs = [m for _, m in listener.of("/hexo/reference")]
+    assert [m.position[0] for m in refs] == [i * 0.01 for i in range(N_CMD)]
+    assert len(listener.of("/hexo/promp_weights")) == 1 and len(listener.of("/hexo/command_sent")) == N_CMD
+    # What a receiver does with them: the signatures are genuine, but years old.
+    v = MessageVerifier(Verifier(KEY))
+    reasons = [v.check(m) for m in refs + [m for _, m in listener.of("/play/ref2")]
+               + [m for _, m in listener.of("/hexo/promp_weights")]]
+    assert reasons == ["stale_signature"] * (2 * N_CMD + 1)
+    assert v.accepted == 0

@@ -11,6 +11,14 @@ rosbag2's adapt_offer_to_recorded_offers rule). A topic whose message type is no
 skipped with a warning. A truncated or corrupt file is played up to the last readable message,
 then the player reports the file and byte offset where it broke and exits with status 2;
 an unreadable bag (missing, not MCAP) exits with status 1 before publishing anything.
+
+Command topics are NOT played unless ``--include-command-topics`` is given: /hexo/reference,
+/hexo/promp_weights, /hexo/command_sent and any topic whose type is hexo_msgs/msg/JointReference,
+ProMPWeights or JointCommand (what moves a joint, or what was sent to the drives). The player says
+which topics it left out and why. Naming such a topic in ``--topics`` without the flag is refused
+(exit 1). Played anyway, they do not move anything: receivers check their signatures
+(hexo_common/signing.py) and reject a recorded command by its old timestamp (stale_signature, or
+replayed if the original was seen).
 """
 from __future__ import annotations
 
@@ -32,6 +40,55 @@ from ..bag.reader import BagReadError, BagReader, message_class
 
 EXIT_OK, EXIT_UNREADABLE, EXIT_BROKEN = 0, 1, 2
 
+#: Topics that command the exoskeleton (or record what was commanded): not played by default.
+COMMAND_TOPICS = frozenset({"/hexo/reference", "/hexo/promp_weights", "/hexo/command_sent"})
+#: Message types that command the exoskeleton, on whatever topic: not played by default.
+COMMAND_TYPES = frozenset({"hexo_msgs/msg/JointReference", "hexo_msgs/msg/ProMPWeights",
+                           "hexo_msgs/msg/JointCommand"})
+REPLAY_NOTE = ("receivers reject them anyway: a recorded command carries its old signature timestamp "
+               "(stale_signature, or replayed)")
+
+
+class TopicSelectionError(ValueError):
+    """The requested topic selection is refused (message says why and what to do)."""
+
+
+def is_command_topic(name: str, type_name: str) -> bool:
+    """True for a topic that commands the joints (by name or by message type)."""
+    return name in COMMAND_TOPICS or type_name in COMMAND_TYPES
+
+
+def select_topics(topics: dict, args) -> tuple[list, dict]:
+    """(topics to play, {topic left out: why}) for ``topics`` = {name: type_name} and the CLI ``args``.
+
+    --topics/--regex choose (default: all), --exclude removes; then command topics are removed
+    unless args.include_command_topics. Raises TopicSelectionError when --topics names a command
+    topic without --include-command-topics (the user asked for something that will not happen).
+    """
+    wanted = set(args.topics)
+    regex = re.compile(args.regex) if args.regex else None
+    exclude = re.compile(args.exclude) if args.exclude else None
+    include_commands = getattr(args, "include_command_topics", False)
+    if not include_commands:
+        named = sorted(t for t in wanted if is_command_topic(t, topics.get(t, "")))
+        if named:
+            raise TopicSelectionError(
+                f"--topics names command topic(s) {named}: command topics are not played unless you pass "
+                f"--include-command-topics (and {REPLAY_NOTE})")
+    chosen, left_out = [], {}
+    for name in sorted(topics):
+        if wanted or regex:
+            if name not in wanted and not (regex and regex.fullmatch(name)):
+                continue
+        if exclude and exclude.fullmatch(name):
+            continue
+        if not include_commands and is_command_topic(name, topics[name]):
+            left_out[name] = (f"command topic ({topics[name] or 'no type'}): not played without "
+                              f"--include-command-topics")
+            continue
+        chosen.append(name)
+    return chosen, left_out
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bag_player", description=__doc__.split("\n\n")[0])
@@ -43,6 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="play only these topics")
     p.add_argument("-e", "--regex", default="", help="play only topics fully matching this regex")
     p.add_argument("-x", "--exclude", default="", help="skip topics fully matching this regex")
+    p.add_argument("--include-command-topics", action="store_true",
+                   help="also play command topics (/hexo/reference, /hexo/promp_weights, /hexo/command_sent, "
+                        "and any JointReference/ProMPWeights/JointCommand topic); left out by default. "
+                        "Receivers reject recorded commands anyway by their old signature timestamp")
     p.add_argument("--clock-rate", type=float, default=100.0, metavar="HZ",
                    help="/clock publication rate in wall Hz (0 disables; default 100)")
     p.add_argument("--delay", type=float, default=0.0, metavar="SECONDS",
@@ -69,16 +130,11 @@ class BagPlayer(Node):
         self.publishers_by_topic = {}
         self.published: dict[str, int] = {}
         self.skipped_types: dict[str, str] = {}
-        wanted = set(args.topics)
-        regex = re.compile(args.regex) if args.regex else None
-        exclude = re.compile(args.exclude) if args.exclude else None
+        all_topics = reader.topics()
+        chosen, self.left_out = select_topics({n: i.type_name for n, i in all_topics.items()}, args)
         log = self.get_logger()
-        for name, info in sorted(reader.topics().items()):
-            if wanted or regex:
-                if name not in wanted and not (regex and regex.fullmatch(name)):
-                    continue
-            if exclude and exclude.fullmatch(name):
-                continue
+        for name in chosen:
+            info = all_topics[name]
             cls = message_class(info.type_name) if info.type_name else None
             if cls is None:
                 self.skipped_types[name] = info.type_name or "<no schema>"
@@ -181,6 +237,20 @@ def main(argv=None) -> int:
         print(f"[bag_player] ERROR: cannot read bag {args.bag}: no readable topic: {why}",
               file=sys.stderr, flush=True)
         return EXIT_UNREADABLE
+    try:
+        re.compile(args.regex or "")
+        re.compile(args.exclude or "")
+        chosen, left_out = select_topics({n: i.type_name for n, i in topics.items()}, args)
+    except (TopicSelectionError, re.error) as exc:
+        print(f"[bag_player] ERROR: {exc}", file=sys.stderr, flush=True)
+        return EXIT_UNREADABLE
+    if left_out:
+        print("[bag_player] left out: " + "; ".join(f"{t}: {why}" for t, why in left_out.items()),
+              file=sys.stderr, flush=True)
+    if args.include_command_topics:
+        commands = [t for t in chosen if is_command_topic(t, topics[t].type_name)]
+        if commands:
+            print(f"[bag_player] NOTE: playing command topics {commands}: {REPLAY_NOTE}", file=sys.stderr, flush=True)
     rclpy.init(args=[sys.argv[0], *full], signal_handler_options=SignalHandlerOptions.NO)
     player = BagPlayer(reader, args)
     previous = {s: signal.signal(s, lambda *_: player.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
