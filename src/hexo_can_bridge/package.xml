@@ -3,7 +3,7 @@
 <package format="3">
   <name>hexo_can_bridge</name>
   <version>0.1.0</version>
-  <description>SocketCAN bridge of the HEXO exoskeleton: decodes the bus with cantools from a DBC, publishes joint/IMU/force/shoe data, encodes joint references into command frames with a safe-stop watchdog.</description>
+  <description>SocketCAN bridge of the HEXO exoskeleton: decodes the bus with cantools from a DBC, publishes joint/IMU/force/shoe data, encodes signed joint references into command frames through a motion envelope, with sensor interlocks and a latched safe stop (signed operator reset).</description>
   <maintainer email="hexo@example.org">HEXO motion team</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,7 +14,6 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-cantools</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

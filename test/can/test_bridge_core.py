@@ -163,83 +163,48 @@ def _commands(proto, peer):
     return out
 
 
-def test_watchdog_sends_commands_then_safe_stop_after_timeout(proto, peer, bridge, clock):
+def _feed_sensors(proto, core, pos, now):
+    for i, name in enumerate(JOINTS):
+        for fid, data in proto.encode_joint_sensors(name, pos[i], 0.0, 0.0):
+            core.handle(can.Message(arbitration_id=fid, data=data, is_extended_id=False), now=now)
+
+
+def test_commands_on_the_bus_after_reset_then_latched_safe_stop_after_timeout(proto, peer, bridge, clock):
+    """(Unit tests of every cause: test_command_path.py.) Here: the frames on a real python-can bus."""
     io, core = bridge
     names = list(JOINTS)[::-1]  # order is free
-    assert core.tick() == "WAITING" and _commands(proto, peer) == []
-    assert core.on_reference(names, [0.1, 0.2, 0.3, 0.4], [0.0, 0.1, 0.0, -0.1], 0)
-    assert core.tick() == "ACTIVE"
-    sent = dict(_commands(proto, peer))
-    assert set(sent) == {"HLC_CMD_LH", "HLC_CMD_LK", "HLC_CMD_RH", "HLC_CMD_RK"}
-    assert sent["HLC_CMD_LH"].values["ref_position"] == pytest.approx(0.4)  # reordered to the mapping
-    assert sent["HLC_CMD_RK"].values["ref_velocity"] == pytest.approx(0.0)
-    clock.advance(0.099)
-    assert core.tick() == "ACTIVE"
-    assert len(_commands(proto, peer)) == 4
-    clock.advance(0.002)
-    assert core.tick() == "SAFE_STOP"
-    (cmd,) = _commands(proto, peer)
-    assert cmd[0] == "HLC_SAFE_STOP"
-    assert proto.choice_name("HLC_SAFE_STOP", "reason", cmd[1].values["reason"]) == "REFERENCE_TIMEOUT"
-    clock.advance(0.005)
-    core.tick()
-    assert _commands(proto, peer) == []  # safe stop repeats at its own DBC cycle (20 ms), not every tick
-    clock.advance(0.016)
-    core.tick()
-    assert [n for n, _ in _commands(proto, peer)] == ["HLC_SAFE_STOP"]
-    assert core.on_reference(names, [0.1] * 4, [0.0] * 4, 1)  # a fresh valid reference resumes
-    assert core.tick() == "ACTIVE"
-    assert {d.values["mode"] for _, d in _commands(proto, peer)} == {1}
-
-
-@pytest.mark.parametrize("mutate, reason", [
-    (lambda n, p, v: (n, [math.nan] + p[1:], v), "not_finite"),
-    (lambda n, p, v: (n, p, [math.inf] + v[1:]), "not_finite"),
-    (lambda n, p, v: (n[:3] + ["left_ankle"], p, v), "joint_names"),
-    (lambda n, p, v: (n[:3], p[:3], v[:3]), "joint_names"),
-    (lambda n, p, v: (n, p[:3], v), "length"),
-    (lambda n, p, v: (n, [2.5] + p[1:], v), "out_of_range"),  # hip limit 2.1 rad in the DBC
-    (lambda n, p, v: (n, p, [30.0] + v[1:]), "out_of_range"),
-])
-def test_invalid_references_are_counted_not_sent_and_trigger_safe_stop(proto, peer, bridge, clock, mutate, reason):
-    io, core = bridge
-    names, pos, vel = list(JOINTS), [0.1, 0.2, 0.3, 0.4], [0.0] * 4
-    assert core.on_reference(names, pos, vel, 0)
-    core.tick()
-    _commands(proto, peer)
-    for _ in range(30):  # the generator keeps sending garbage for 150 ms
+    sensor_proto = type(proto).load()
+    assert core.tick() == "SAFE_STOP"  # starts stopped ...
+    (ss,) = _commands(proto, peer)
+    assert proto.choice_name("HLC_SAFE_STOP", "reason", ss[1].values["reason"]) == "STARTUP"
+    target = [0.4, 0.3, 0.2, 0.1]  # mapping order of names[::-1] positions below
+    for _ in range(4):
         clock.advance(0.005)
-        assert not core.on_reference(*mutate(names, pos, vel), 0)
+        _feed_sensors(sensor_proto, core, target, clock())
+        assert core.on_reference(names, target[::-1], [0.0] * 4, 0, now=clock(), stamp=clock())
         core.tick()
-    assert core.watchdog.invalid[reason] == 30
-    sent = _commands(proto, peer)
-    for name, d in sent:  # only the last valid reference was ever encoded ...
-        if name.startswith("HLC_CMD"):
-            assert d.values["ref_position"] in [pytest.approx(x) for x in pos]
-    assert core.watchdog.state == "SAFE_STOP"  # ... and then the watchdog stopped
-    ss = [d for name, d in sent if name == "HLC_SAFE_STOP"]
-    assert ss and proto.choice_name("HLC_SAFE_STOP", "reason", ss[0].values["reason"]) == "INVALID_REFERENCE"
+    assert core.operator_reset()[0]  # ... until the operator resets it
+    clock.advance(0.005)
+    _feed_sensors(sensor_proto, core, target, clock())
+    assert core.tick() == "ACTIVE"
+    sent = dict(_commands(proto, peer)[-4:])
+    assert set(sent) == {"HLC_CMD_LH", "HLC_CMD_LK", "HLC_CMD_RH", "HLC_CMD_RK"}
+    # the envelope starts at the measured positions, which equal the reference here
+    assert sent["HLC_CMD_LH"].values["ref_position"] == pytest.approx(0.4)
+    assert sent["HLC_CMD_RK"].values["ref_velocity"] == pytest.approx(0.0)
+    for _ in range(25):  # references stop, sensors continue
+        clock.advance(0.005)
+        _feed_sensors(sensor_proto, core, target, clock())
+        core.tick()
+    assert core.watchdog.state == "SAFE_STOP"
+    ss = [d for n, d in _commands(proto, peer) if n == "HLC_SAFE_STOP"]
+    assert proto.choice_name("HLC_SAFE_STOP", "reason", ss[0].values["reason"]) == "REFERENCE_TIMEOUT"
 
 
 def test_bad_status_is_invalid(proto, bridge):
     io, core = bridge
     assert not core.on_reference(list(JOINTS), [0.0] * 4, [0.0] * 4, 7)
     assert core.watchdog.invalid["status"] == 1
-
-
-def test_latched_safe_stop_needs_reset(proto, peer, channel, sink, clock):
-    io = BusIO("virtual", channel)
-    io.open()
-    core = BridgeCore(proto, sink, io.send, watchdog_timeout=0.1, latch_safe_stop=True, clock=clock)
-    core.on_reference(list(JOINTS), [0.0] * 4, [0.0] * 4, 0)
-    core.tick()
-    clock.advance(0.2)
-    assert core.tick() == "SAFE_STOP"
-    core.on_reference(list(JOINTS), [0.0] * 4, [0.0] * 4, 0)
-    assert core.tick() == "SAFE_STOP"
-    core.watchdog.reset()
-    assert core.tick() == "ACTIVE"
-    io.close()
 
 
 def test_bus_off_error_frame_is_an_error_until_traffic_resumes(proto, peer, bridge, sink):

@@ -5,7 +5,15 @@ anything the codec rejects are counted by the HealthMonitor and go no further; v
 the assemblers (see assembler.py for the joint-state rule) and the sink. The sink is any object
 with the methods of `Sink`; the ROS node's sink builds and publishes messages, tests record.
 Times: `stamp` handed to the sink is the frame's receive timestamp (kernel time on socketcan,
-seconds since the epoch); staleness and the watchdog use the monotonic `clock`.
+seconds since the epoch); staleness, the sensor interlocks and the watchdog use `clock` (in the
+node: the node's clock, so sim time under use_sim_time).
+
+The command path (watchdog.py) starts STOPPED: commands flow only after an accepted
+`operator_reset` while valid references flow and every joint's encoder and torque frames are
+fresh, and after any safe stop only after the next one. Every valid encoder/torque frame feeds
+the watchdog's SensorTracker (freshness, frozen counters, measured positions); a bus reopen or a
+link reported down (`set_link_up(False)`) trips LINK_LOST, bus-off trips BUS_OFF.
+`sink.command_sent(CommandSample)` (optional sink method) receives what each tick put on the bus.
 """
 from __future__ import annotations
 
@@ -13,10 +21,29 @@ import dataclasses
 import time
 from typing import Callable, Protocol as TypingProtocol
 
+from hexo_common.joint_limits import JointLimits
+
 from .assembler import SetAssembler
 from .health import HealthMonitor
-from .protocol import FrameError, Protocol
+from .protocol import FrameError, Protocol, default_config_dir
 from .watchdog import CommandWatchdog
+
+
+def default_limits() -> JointLimits:
+    """The joint limits of the installed (or source tree's) config/hexo_motion.yaml."""
+    return JointLimits.from_params_file(default_config_dir() / "hexo_motion.yaml")
+
+
+@dataclasses.dataclass
+class CommandSample:
+    """What one tick put on the bus (hexo_msgs/JointCommand)."""
+
+    stamp: float
+    joint_names: tuple
+    position: list  # rad, the envelope's output (before the DBC's quantisation)
+    velocity: list  # rad/s
+    mode: int
+    envelope_limited: list
 
 
 @dataclasses.dataclass
@@ -81,14 +108,23 @@ class BridgeCore:
     """Receive-side routing + the command watchdog, for one Protocol."""
 
     def __init__(self, protocol: Protocol, sink: Sink, send: Callable[[int, bytes], bool], *,
-                 stale_timeout: float = 0.05, watchdog_timeout: float = 0.1, latch_safe_stop: bool = False,
-                 clock=time.monotonic, log: Callable[[str], None] | None = None):
+                 stale_timeout: float = 0.05, watchdog_timeout: float = 0.1, limits: JointLimits | None = None,
+                 clock=time.monotonic, log: Callable[[str], None] | None = None, unknown_ids_top: int = 16,
+                 **interlocks):
+        """`interlocks`: keyword arguments of CommandWatchdog (command_period, sensor_timeout,
+        frozen_repeats, tracking_error_max, tracking_error_time, reference_max_age,
+        reference_future_tolerance). `limits` default: default_limits()."""
         self.p = protocol
         self.sink = sink
         self.clock = clock
-        self.health = HealthMonitor(protocol, stale_timeout=stale_timeout, clock=clock, log=log)
-        self.watchdog = CommandWatchdog(protocol, send, timeout=watchdog_timeout, clock=clock,
-                                        latch=latch_safe_stop, log=self.health.log)
+        self.link_up = True
+        self.health = HealthMonitor(protocol, stale_timeout=stale_timeout, clock=clock, log=log,
+                                    unknown_ids_top=unknown_ids_top)
+        self.watchdog = CommandWatchdog(protocol, send, limits if limits is not None else default_limits(),
+                                        timeout=watchdog_timeout, clock=clock, log=self.health.log,
+                                        link_problem=self._link_problem, on_commands=self._on_commands,
+                                        **interlocks)
+        sensors = self.watchdog.sensors
         m = protocol.mapping
         self._handlers: dict[str, Callable] = {}
         # joints: 2 slots per joint
@@ -96,9 +132,10 @@ class BridgeCore:
         for i, j in enumerate(m.joints):
             self._handlers[j.encoder.frame] = self._slot_handler(
                 self._joint_asm, (i, "enc"), (j.encoder.signal("position"), j.encoder.signal("velocity")),
-                self._emit_joint_state)
+                self._emit_joint_state, tracker=(sensors, i, "enc"))
             self._handlers[j.torque.frame] = self._slot_handler(
-                self._joint_asm, (i, "trq"), (j.torque.signal("effort"),), self._emit_joint_state)
+                self._joint_asm, (i, "trq"), (j.torque.signal("effort"),), self._emit_joint_state,
+                tracker=(sensors, i, "trq"))
         # imu: 3 slots
         self._imu_asm = SetAssembler(("linear_acceleration", "angular_velocity", "orientation"))
         for slot, ff in m.imu.items():
@@ -127,7 +164,7 @@ class BridgeCore:
         self._handlers[st["heartbeat"].frame] = self._on_heartbeat
         self._handlers[st["fault"].frame] = self._on_fault
         self.frames_handled = 0
-        self.published = {"joint_state": 0, "imu": 0, "wrench": 0, "shoes": 0, "status": 0}
+        self.published = {"joint_state": 0, "imu": 0, "wrench": 0, "shoes": 0, "status": 0, "command_sent": 0}
 
     # ---------------------------------------------------------------- receive path
     def handle(self, msg, now: float | None = None) -> None:
@@ -136,6 +173,8 @@ class BridgeCore:
         self.frames_handled += 1
         if msg.is_error_frame:
             self.health.on_error_frame(msg.arbitration_id, msg.data)
+            if self.health.bus_state == "bus_off":
+                self.watchdog.trip("BUS_OFF", "CAN controller bus-off (error frame)")
             return
         if msg.is_remote_frame:
             self.health.on_remote_frame(msg.arbitration_id)
@@ -150,9 +189,13 @@ class BridgeCore:
         if handler is not None:
             handler(d, msg.timestamp, now)
 
-    def _slot_handler(self, asm: SetAssembler, slot, signals: tuple, emit):
+    def _slot_handler(self, asm: SetAssembler, slot, signals: tuple, emit, tracker=None):
         def handler(d, stamp, now):
-            vals = asm.update(slot, tuple(d.values[s] for s in signals))
+            values = tuple(d.values[s] for s in signals)
+            if tracker is not None:
+                sensors, joint, kind = tracker
+                sensors.on_frame(joint, kind, d.counter, now, values[0] if kind == "enc" else None)
+            vals = asm.update(slot, values)
             if vals is not None:
                 emit(vals, stamp)
         return handler
@@ -211,17 +254,44 @@ class BridgeCore:
                                              joint_fault=list(self._status.joint_fault)))
 
     def on_reopen(self) -> None:
-        """After the bus was reopened: drop partial sets and counter history."""
+        """After the bus was reopened: drop partial sets and counter history; the link was lost."""
         for asm in [self._joint_asm, self._imu_asm, *self._wrench_asm]:
             asm.reset()
         self.health.reset_counters_after_reopen()
+        self.watchdog.sensors.forget_counters()
+        self.watchdog.trip("LINK_LOST", "CAN interface reopened (it was lost)")
+
+    def set_link_up(self, up: bool) -> None:
+        """The node's view of the interface (BusIO.connected); down trips LINK_LOST."""
+        if self.link_up and not up:
+            self.watchdog.trip("LINK_LOST", "CAN interface down")
+        self.link_up = bool(up)
+
+    def _link_problem(self):
+        if not self.link_up:
+            return "LINK_LOST", "CAN interface down"
+        if self.health.bus_state == "bus_off":
+            return "BUS_OFF", "CAN controller bus-off"
+        return None
 
     # ---------------------------------------------------------------- command path
-    def on_reference(self, joint_names, position, velocity, status, now: float | None = None) -> bool:
-        return self.watchdog.on_reference(joint_names, position, velocity, status, now)
+    def on_reference(self, joint_names, position, velocity, status, now: float | None = None,
+                     stamp: float | None = None) -> bool:
+        return self.watchdog.on_reference(joint_names, position, velocity, status, now, stamp)
 
     def tick(self, now: float | None = None) -> str:
         return self.watchdog.tick(now)
+
+    def operator_reset(self, now: float | None = None, who: str = "") -> tuple[bool, str]:
+        return self.watchdog.operator_reset(now, who)
+
+    def _on_commands(self, now, names, position, velocity, mode, limited) -> None:
+        fn = getattr(self.sink, "command_sent", None)
+        if fn is None:
+            return
+        self.published["command_sent"] += 1
+        fn(CommandSample(now, tuple(names), [float(x) for x in position], [float(x) for x in velocity],
+                         int(mode), [bool(x) for x in limited]))
 
     def diagnostics(self, bus_info: dict | None = None, now: float | None = None):
         """DiagStatus list: bus, per frame, and the command path."""
@@ -230,9 +300,10 @@ class BridgeCore:
         now = self.clock() if now is None else now
         out = self.health.diagnostics(now, bus_info)
         w = self.watchdog.summary()
-        level = ERROR if w["state"] == "SAFE_STOP" else (WARN if w["invalid_references"] else OK)
-        text = {"SAFE_STOP": f"safe stop: {w['safe_stop_reason']}", "WAITING": "waiting for references",
-                "ACTIVE": "sending references"}[w["state"]]
+        level = ERROR if w["state"] == "SAFE_STOP" else (
+            WARN if w["invalid_references"] or w["unauthenticated_references"] else OK)
+        text = {"SAFE_STOP": f"safe stop: {w['safe_stop_reason']} (until an operator reset)",
+                "ACTIVE": "sending commands"}[w["state"]]
         out.append(DiagStatus(level=level, name="hexo_can_bridge: commands", message=text,
                               values=[(k, str(v)) for k, v in w.items()] +
                                      [(f"published_{k}", str(v)) for k, v in self.published.items()] +

@@ -55,6 +55,54 @@ def bus_state_from_error_frame(arbitration_id: int, data: bytes, current: str) -
     return current
 
 
+class TopCounter:
+    """A Counter of bounded size: at most `top` keys are reported, with the rest in `others`.
+
+    Up to 4 x `top` keys are tracked; beyond that the table is pruned to its `top` largest counts
+    and the pruned counts move to `others` (so sum(counts) + others == every event counted, and
+    memory and reporting cost stay bounded whatever keys arrive, e.g. 200k distinct unknown IDs)."""
+
+    def __init__(self, top: int = 16):
+        if top < 1:
+            raise ValueError(f"TopCounter needs top >= 1, got {top}")
+        self.top = int(top)
+        self.counts: dict = {}
+        self.others = 0
+
+    def add(self, key, n: int = 1) -> None:
+        self.counts[key] = self.counts.get(key, 0) + n
+        if len(self.counts) > 4 * self.top:
+            keep = sorted(self.counts.items(), key=lambda kv: -kv[1])
+            self.counts = dict(keep[:self.top])
+            self.others += sum(v for _, v in keep[self.top:])
+
+    def __getitem__(self, key) -> int:
+        return self.counts.get(key, 0)
+
+    def __len__(self) -> int:
+        return len(self.counts)
+
+    def __bool__(self) -> bool:
+        return bool(self.counts) or self.others > 0
+
+    def total(self) -> int:
+        return sum(self.counts.values()) + self.others
+
+    def most_common(self) -> list:
+        """The `top` largest (key, count), largest first."""
+        return sorted(self.counts.items(), key=lambda kv: (-kv[1], str(kv[0])))[:self.top]
+
+    def hidden(self) -> int:
+        """Events not among most_common() (pruned earlier or beyond the top)."""
+        return self.total() - sum(v for _, v in self.most_common())
+
+    def text(self) -> str:
+        shown = [f"{k}:{v}" for k, v in self.most_common()]
+        if self.hidden():
+            shown.append(f"others:{self.hidden()}")
+        return ", ".join(shown) or "none"
+
+
 @dataclasses.dataclass
 class DiagStatus:
     """ROS-free image of diagnostic_msgs/DiagnosticStatus."""
@@ -96,6 +144,7 @@ class FrameStats:
     last_counter: int | None = None
     lost: int = 0  # frames missing according to the sequence counter
     repeated: int = 0  # same counter twice in a row (frozen sender)
+    repeat_run: int = 0  # consecutive repeats of the current counter value
     errors: int = 0  # frames of this ID rejected by the codec
 
 
@@ -103,7 +152,7 @@ class HealthMonitor:
     """Counters and staleness of the received bus traffic (thread-safe: rx thread vs diag timer)."""
 
     def __init__(self, protocol: Protocol, stale_timeout: float = 0.05, clock=time.monotonic,
-                 log: Callable[[str], None] | None = None, rate_window: float = 1.0):
+                 log: Callable[[str], None] | None = None, rate_window: float = 1.0, unknown_ids_top: int = 16):
         if stale_timeout <= 0:
             raise ValueError(f"stale_timeout must be > 0 s, got {stale_timeout}")
         self.protocol = protocol
@@ -117,7 +166,8 @@ class HealthMonitor:
         self.stale_limit = {s.name: max(stale_timeout, STALE_CYCLES * (s.cycle_time_s or 0.0))
                             for s in protocol.received_frames()}
         self.errors: collections.Counter = collections.Counter()  # kind -> count
-        self.unknown_ids: collections.Counter = collections.Counter()  # "0x7FF" / "0x00000110x" (extended) -> count
+        # "0x7FF" / "0x00000110x" (extended) -> count; bounded (top N + "others")
+        self.unknown_ids = TopCounter(unknown_ids_top)
         self.error_frames = 0
         self.remote_frames = 0
         self.foreign_commands = 0  # frames of the HLC's own IDs seen on the bus (second controller?)
@@ -142,8 +192,11 @@ class HealthMonitor:
                 gap = (counter - st.last_counter) % COUNTER_MODULO
                 if gap == 0:
                     st.repeated += 1
-                elif gap > 1:
-                    st.lost += gap - 1
+                    st.repeat_run += 1
+                else:
+                    st.repeat_run = 0
+                    if gap > 1:
+                        st.lost += gap - 1
             st.last_counter = counter
         if self.bus_state == "bus_off":  # traffic flows again: the controller recovered
             self.bus_state = "active"
@@ -152,7 +205,7 @@ class HealthMonitor:
         with self._lock:
             self.errors[kind] += 1
             if kind == "unknown_id":
-                self.unknown_ids[f"0x{frame_id:08X}x" if is_extended_id else f"0x{frame_id:03X}"] += 1
+                self.unknown_ids.add(f"0x{frame_id:08X}x" if is_extended_id else f"0x{frame_id:03X}")
             else:
                 spec = self.protocol.spec_by_id(frame_id)
                 if spec is not None and spec.name in self.frames:
@@ -176,6 +229,7 @@ class HealthMonitor:
         """Sequence counters restart meaningfully after a reopen: do not count the gap as losses."""
         for st in self.frames.values():
             st.last_counter = None
+            st.repeat_run = 0
 
     # ---------------------------------------------------------------- queries
     def stale_frames(self, now: float | None = None) -> list[str]:
@@ -208,7 +262,7 @@ class HealthMonitor:
             self._update_rates(now)
             stale = set(self.stale_frames(now))
             errors = dict(self.errors)
-            unknown = dict(self.unknown_ids)
+            unknown = self.unknown_ids.text()
             last_error = self.last_error_text
         connected = bus_info.get("connected", True)
         drops = int(bus_info.get("kernel_drops", 0))
@@ -252,7 +306,7 @@ class HealthMonitor:
             ("error_frames", str(self.error_frames)),
             ("remote_frames", str(self.remote_frames)),
             ("foreign_command_frames", str(self.foreign_commands)),
-            ("unknown_ids", ", ".join(f"{k}:{v}" for k, v in sorted(unknown.items())) or "none"),
+            ("unknown_ids", unknown),
             ("stale_frames", ", ".join(sorted(stale)) or "none"),
             ("last_error", last_error or "none"),
         ] + [(f"rejected_{k}", str(v)) for k, v in sorted(errors.items())]
