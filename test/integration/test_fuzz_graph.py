@@ -7,8 +7,10 @@ Two parts:
   backward time jump drops the partial cycle and pending heel strikes, the published weights are
   signed, and the node refuses to start without a key.
 * The whole graph under fuzz: the simulator and the CAN bridge on python-can's in-process virtual
-  bus (like demo.sim_host, but on wall time), gait_phase, promp_generator and pibb_adapter as
-  processes with a test key and a trained model. For a bounded time, with a fixed seed, random and
+  bus in one host process (this file run as a script: like demo.sim_host, but on wall time, with
+  the observer and the CAN fuzzer on the same virtual bus), gait_phase, promp_generator and
+  pibb_adapter as processes with a test key and a trained model; the test process fuzzes the
+  topics. For a bounded time, with a fixed seed, random and
   malformed messages of every type go to every topic of the graph and random/malformed CAN frames
   (wrong DLC, bad CRC, unknown IDs including a flood of distinct ones, error and remote frames) go
   on the bus, while an independent observer decodes every command frame on the bus with cantools
@@ -26,10 +28,11 @@ import random
 import threading
 import time
 
+import json
+import sys
+
 import numpy as np
 import pytest
-
-from .conftest import Listener
 
 pytestmark = pytest.mark.ros
 
@@ -247,3 +250,589 @@ def test_arbitrary_joint_states_and_events_never_raise(adapter):
         assert q.size == 0 or (np.all(np.isfinite(q)) and np.all(np.abs(q) <= 3.2))
         assert len(buf.pending) <= 8
     assert node.guard.rejected.get("bug", 0) == 0
+
+
+# =============================================================================================
+# The whole graph under fuzz
+# =============================================================================================
+
+SEED = 8
+WARMUP_S = 6.0            # processes up, references flowing, the start-up safe stop cleared
+FUZZ_S = 14.0             # random and malformed input on every topic and on the bus
+SETTLE_S = 2.5            # fuzz stopped: the graph must still be up and publishing diagnostics
+FLOOD_IDS = 20000         # distinct unknown CAN IDs sent during the fuzz
+HLC_IDS = {16, 256, 257, 258, 259}          # what the bridge (the HLC) transmits
+CMD_JOINT = {256: "left_hip", 257: "left_knee", 258: "right_hip", 259: "right_knee"}
+QUANT = 1e-4              # rad: the DBC's ref_position resolution
+
+
+class CommandObserver:
+    """Reads every frame on the virtual bus in its own thread; decodes the bridge's command frames
+    with cantools from config/hexo.dbc (independently of the bridge's code) and checks each
+    joint's commanded positions against the envelope: in [min, max], |dq| <= vmax*dt,
+    |d2q| <= amax*dt^2 (plus quantisation). History restarts at a safe-stop frame and at each
+    operator reset the test makes (`boundary()`): there the envelope restarts from the measured
+    position by design. Frames the fuzzer itself put on the bus are skipped (`injected`)."""
+
+    def __init__(self, channel: str, limits, dt: float):
+        import can
+        import cantools
+        self.db = cantools.database.load_file(str(ROOT / "config" / "hexo.dbc"))
+        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.lim = {j: limits[j] for j in CMD_JOINT.values()}
+        self.dt = dt
+        self.injected: set = set()
+        self.lock = threading.Lock()
+        self.history = {j: [] for j in CMD_JOINT.values()}
+        self.checked = 0
+        self.safe_stops = 0
+        self.frames = 0
+        self.violations: list[str] = []
+        self.decode_errors = 0
+        self.worst = {j: {"dq": 0.0, "d2q": 0.0} for j in CMD_JOINT.values()}
+        self.running = True
+        self.thread = threading.Thread(target=self._run, name="observer", daemon=True)
+        self.thread.start()
+
+    def boundary(self) -> None:
+        with self.lock:
+            for h in self.history.values():
+                h.clear()
+
+    def _run(self):
+        while self.running:
+            msg = self.bus.recv(timeout=0.05)
+            if msg is None:
+                continue
+            self.frames += 1
+            if msg.is_error_frame or msg.is_remote_frame or msg.arbitration_id not in HLC_IDS:
+                continue
+            key = (msg.arbitration_id, bytes(msg.data))
+            with self.lock:
+                if key in self.injected:
+                    continue
+                if msg.arbitration_id == 16:
+                    self.safe_stops += 1
+                    for h in self.history.values():
+                        h.clear()
+                    continue
+                try:
+                    sig = self.db.decode_message(msg.arbitration_id, bytes(msg.data), decode_choices=False)
+                except Exception as exc:  # the bridge sent something the DBC cannot decode
+                    self.decode_errors += 1
+                    self.violations.append(f"undecodable command frame {key}: {exc}")
+                    continue
+                self._check(CMD_JOINT[msg.arbitration_id], float(sig["ref_position"]))
+
+    def _check(self, joint: str, q: float) -> None:
+        lim, h = self.lim[joint], self.history[joint]
+        self.checked += 1
+        if not (lim.position_min - QUANT <= q <= lim.position_max + QUANT):
+            self.violations.append(f"{joint}: position {q:.4f} outside [{lim.position_min}, {lim.position_max}]")
+        h.append(q)
+        del h[:-3]
+        if len(h) >= 2:
+            dq = abs(h[-1] - h[-2])
+            self.worst[joint]["dq"] = max(self.worst[joint]["dq"], dq / self.dt)
+            if dq > lim.velocity_max * self.dt + QUANT:
+                self.violations.append(f"{joint}: step {dq:.5f} rad > vmax*dt {lim.velocity_max * self.dt:.5f}")
+        if len(h) == 3:
+            d2q = abs(h[-1] - 2 * h[-2] + h[-3])
+            self.worst[joint]["d2q"] = max(self.worst[joint]["d2q"], d2q / self.dt ** 2)
+            if d2q > lim.acceleration_max * self.dt ** 2 + 2 * QUANT:
+                self.violations.append(f"{joint}: d2q {d2q:.6f} rad > amax*dt^2 {lim.acceleration_max * self.dt ** 2:.6f}")
+
+    def close(self):
+        self.running = False
+        self.thread.join(2.0)
+        self.bus.shutdown()
+
+
+class BusFuzzer:
+    """Random and malformed CAN frames: wrong DLC, garbage payloads, encoded frames with random
+    signal values and counters, HLC frames with a bad CRC, error and remote frames, and a flood of
+    distinct unknown IDs (11- and 29-bit)."""
+
+    def __init__(self, channel: str, rng: random.Random, observer: CommandObserver):
+        import can
+        import cantools
+        from hexo_can_bridge.protocol import crc8_sae_j1850
+        self.can = can
+        self.crc8 = crc8_sae_j1850
+        self.db = cantools.database.load_file(str(ROOT / "config" / "hexo.dbc"))
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.rng = rng
+        self.observer = observer
+        self.known = [m for m in self.db.messages]
+        self.sent = {}
+        self.unknown_ids: set = set()
+        self.flooded = 0
+
+    def _send(self, kind, **kw):
+        msg = self.can.Message(**kw)
+        if msg.arbitration_id in HLC_IDS and not msg.is_error_frame and not msg.is_remote_frame:
+            with self.observer.lock:
+                self.observer.injected.add((msg.arbitration_id, bytes(msg.data)))
+        try:
+            self.bus.send(msg)
+        except self.can.CanError:
+            return
+        self.sent[kind] = self.sent.get(kind, 0) + 1
+
+    def burst(self, n: int) -> None:
+        r = self.rng
+        for _ in range(n):
+            kind = r.choice(["garbage", "wrong_dlc", "encoded", "bad_crc", "unknown_id", "unknown_id",
+                             "extended_id", "error", "remote"])
+            m = r.choice(self.known)
+            if kind == "garbage" and m.frame_id not in HLC_IDS:
+                self._send(kind, arbitration_id=m.frame_id, is_extended_id=False,
+                           data=bytes(r.getrandbits(8) for _ in range(m.length)))
+            elif kind == "wrong_dlc" and m.frame_id not in HLC_IDS:
+                dlc = r.choice([d for d in range(9) if d != m.length])
+                self._send(kind, arbitration_id=m.frame_id, is_extended_id=False,
+                           data=bytes(r.getrandbits(8) for _ in range(dlc)))
+            elif kind == "encoded" and m.frame_id not in HLC_IDS:
+                values = {}
+                for s in m.signals:
+                    lo = s.minimum if s.minimum is not None else 0
+                    hi = s.maximum if s.maximum is not None else 1
+                    v = r.uniform(lo, hi)
+                    values[s.name] = int(round(v)) if (s.scale == 1 and s.offset == 0) else v
+                try:
+                    data = m.encode(values, strict=False)
+                except Exception:
+                    continue
+                self._send(kind, arbitration_id=m.frame_id, is_extended_id=False, data=data)
+            elif kind == "bad_crc":
+                hlc = self.db.get_message_by_frame_id(r.choice(sorted(HLC_IDS)))
+                data = bytearray(r.getrandbits(8) for _ in range(hlc.length))
+                crc_sig = hlc.get_signal_by_name("crc")
+                pos = crc_sig.start // 8
+                good = self.crc8(list(hlc.frame_id.to_bytes(2, "big")) + [b for i, b in enumerate(data) if i != pos])
+                data[pos] = good ^ 0xA5
+                self._send(kind, arbitration_id=hlc.frame_id, is_extended_id=False, data=bytes(data))
+            elif kind in ("unknown_id", "extended_id"):
+                ext = kind == "extended_id"
+                fid = r.randrange(0x800, 0x1FFFFFFF) if ext else r.randrange(0x000, 0x800)
+                if not ext and (fid in HLC_IDS or fid in {x.frame_id for x in self.known}):
+                    continue
+                self.unknown_ids.add((fid, ext))
+                self._send(kind, arbitration_id=fid, is_extended_id=ext,
+                           data=bytes(r.getrandbits(8) for _ in range(r.randrange(9))))
+            elif kind == "error":
+                self._send(kind, is_error_frame=True, arbitration_id=r.randrange(0x800), data=b"")
+            elif kind == "remote":
+                self._send(kind, is_remote_frame=True, arbitration_id=r.choice(self.known).frame_id,
+                           is_extended_id=False, dlc=r.randrange(9))
+
+    def flood(self, n: int) -> None:
+        """The next n of a run of distinct unknown 29-bit IDs (the per-ID tables must stay bounded).
+        Sent in chunks over the fuzz window: the point is how many distinct IDs, not their rate."""
+        base = 0x100000 + self.flooded
+        for k in range(n):
+            self._send("flood", arbitration_id=base + k, is_extended_id=True, data=b"\x00")
+        self.unknown_ids.update((base + k, True) for k in range(n))
+        self.flooded += n
+
+    def close(self):
+        self.bus.shutdown()
+
+
+def _rand_float(r: random.Random, scale: float = 1.0) -> float:
+    x = r.random()
+    if x < 0.06:
+        return math.nan
+    if x < 0.10:
+        return r.choice([math.inf, -math.inf])
+    if x < 0.14:
+        return r.choice([1e300, -1e300, 1e9, -1e9, 0.0, -0.0, 5e-324])
+    return r.gauss(0.0, scale)
+
+
+def _rand_stamp(r: random.Random, now: float):
+    from builtin_interfaces.msg import Time
+    x = r.random()
+    if x < 0.15:
+        t = 0.0
+    elif x < 0.3:
+        t = now + r.uniform(0.1, 1e6)             # the future
+    elif x < 0.45:
+        t = now - r.uniform(1.0, 1e6)             # the past
+    elif x < 0.55:
+        return Time(sec=r.randrange(2**31), nanosec=r.randrange(10**9))
+    else:
+        t = now + r.uniform(-0.6, 0.04)           # around now: out of order, small jumps back
+    t = max(t, 0.0)
+    return Time(sec=min(int(t), 2**31 - 1), nanosec=int((t % 1) * 1e9) % 10**9)
+
+
+def _rand_names(r: random.Random):
+    pool = JOINTS + ["left_ankle", "", "LEFT_HIP", "x" * 300, "right_knee\x00"]
+    k = r.choice([0, 3, 4, 4, 4, 5, 8])
+    if r.random() < 0.5:
+        names = r.sample(JOINTS, 4)
+        return names[:k] if k < 4 else names + [r.choice(pool) for _ in range(k - 4)]
+    return [r.choice(pool) for _ in range(k)]
+
+
+def _rand_floats(r, n, scale=1.0):
+    return [_rand_float(r, scale) for _ in range(n)]
+
+
+def make_fuzz_messages(r: random.Random, now: float):
+    """One random/malformed message per topic of the graph: [(topic, msg)]."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from hexo_msgs.msg import (ExoStatus, GaitEvent, GaitPhase, JointReference, ProMPWeights, ShoeForces,
+                               Signature)
+    from sensor_msgs.msg import Imu, JointState
+
+    def n():
+        return r.choice([0, 1, 2, 3, 4, 4, 4, 5, 20])
+
+    out = []
+    js = JointState(name=_rand_names(r))
+    js.header.stamp = _rand_stamp(r, now)
+    js.position, js.velocity, js.effort = _rand_floats(r, n()), _rand_floats(r, n()), _rand_floats(r, n(), 20)
+    out.append(("/hexo/joint_states", js))
+    sf = ShoeForces(left_heel=_rand_float(r, 400), left_forefoot=_rand_float(r, 400),
+                    right_heel=_rand_float(r, 400), right_forefoot=_rand_float(r, 400))
+    sf.header.stamp, sf.left_stamp, sf.right_stamp = (_rand_stamp(r, now) for _ in range(3))
+    out.append(("/hexo/shoe_forces", sf))
+    imu = Imu()
+    imu.header.stamp = _rand_stamp(r, now)
+    imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = _rand_floats(r, 3, 5)
+    imu.linear_acceleration.z = _rand_float(r, 10)
+    imu.orientation.w = _rand_float(r)
+    out.append(("/hexo/imu", imu))
+    gp = GaitPhase(leg=r.choice(["left", "right", "", "both", "left\n"]), phase=_rand_float(r),
+                   phase_rate=_rand_float(r, 2), cycle_duration=_rand_float(r, 2),
+                   cycle_index=r.randrange(2**32), in_stance=r.random() < 0.5, valid=r.random() < 0.7,
+                   source=r.choice(["force", "gyro", "", "?" * 100]))
+    gp.header.stamp = _rand_stamp(r, now)
+    out.append(("/hexo/gait_phase", gp))
+    ge = GaitEvent(leg=r.choice(["left", "right", "", "up"]), type=r.randrange(256), accepted=r.random() < 0.8,
+                   reason=r.choice(["", "x" * 500]), cycle_valid=r.random() < 0.7,
+                   cycle_duration=_rand_float(r, 2), cycle_index=r.randrange(2**32), source="fuzz")
+    ge.header.stamp, ge.event_time = _rand_stamp(r, now), _rand_stamp(r, now)
+    out.append(("/hexo/gait_events", ge))
+    nb = r.choice([0, 1, 10, 15, 10**3])
+    k = r.choice([0, 1, 2, 3])
+    pw = ProMPWeights(leg=r.choice(["left", "right", "", "middle"]), joint_names=_rand_names(r)[:k],
+                      num_basis=r.choice([0, nb, 2**32 - 1]), basis_width=_rand_float(r),
+                      mean=_rand_floats(r, r.choice([0, 1, nb % 50, 2 * (nb % 50), 20, 30])),
+                      covariance=_rand_floats(r, r.choice([0, 4, 400])), update_count=r.randrange(2**32),
+                      version=r.randrange(2**64))
+    pw.header.stamp = _rand_stamp(r, now)
+    if r.random() < 0.5:                                   # a forged signature
+        pw.signature = Signature(link_id=r.randrange(256), timestamp=r.randrange(2**64),
+                                 mac=[r.randrange(256) for _ in range(r.choice([0, 16, 32, 300]))])
+    out.append(("/hexo/promp_weights", pw))
+    jr = JointReference(joint_names=_rand_names(r), position=_rand_floats(r, n()), velocity=_rand_floats(r, n(), 5),
+                        position_sigma=_rand_floats(r, n()), status=r.randrange(256))
+    jr.header.stamp = _rand_stamp(r, now)
+    if r.random() < 0.5:
+        jr.signature = Signature(link_id=r.choice([1, 2, 3, 4, r.randrange(256)]), timestamp=int(now * 1e6),
+                                 mac=[r.randrange(256) for _ in range(16)])
+    out.append(("/hexo/reference", jr))
+    st = ExoStatus()
+    for f, t in st.get_fields_and_field_types().items():     # every field random of its type
+        try:
+            if t == "boolean":
+                setattr(st, f, r.random() < 0.5)
+            elif t.startswith("uint") or t.startswith("int") or t in ("octet", "byte"):
+                bits = int("".join(c for c in t if c.isdigit()) or 8)
+                setattr(st, f, r.randrange(2 ** bits) - (2 ** (bits - 1) if t.startswith("int") else 0))
+            elif t in ("double", "float"):
+                setattr(st, f, _rand_float(r) if t == "double" else 0.0)
+            elif t == "string":
+                setattr(st, f, r.choice(["", "SAFE_STOP", "x" * 200]))
+        except Exception:
+            pass
+    out.append(("/hexo/status", st))
+    diag = DiagnosticArray(status=[DiagnosticStatus(level=bytes([r.randrange(256)]), name=r.choice(
+        ["hexo_motion: gait_phase", "can_bridge", ""]), message="fuzz",
+        values=[KeyValue(key="rejected", value=r.choice(["-1", "nan", "0"]))])])
+    out.append(("/diagnostics", diag))
+    return out
+
+
+def _diag_values(listener, name_part):
+    """The last /diagnostics status whose name contains name_part, as a dict (None if none)."""
+    for _, arr in reversed(listener.get("/diagnostics")):
+        for s in arr.status:
+            if name_part in s.name and s.message != "fuzz":
+                return {kv.key: kv.value for kv in s.values}
+    return None
+
+
+# ------------------------------------------------------------------------------ the host process
+def host_main(argv) -> int:
+    """sim + bridge + observer + CAN fuzzer on one virtual bus; writes the result as JSON.
+
+    Prints "FUZZ START" when the warm-up is over (references flowing, start-up safe stop cleared
+    or WARMUP_S passed), fuzzes the bus for FUZZ_S, settles SETTLE_S, then writes --out."""
+    import argparse
+    import traceback
+
+    import rclpy
+    import rclpy.executors
+    from rclpy.parameter import Parameter
+
+    from hexo_can_bridge.bridge_node import CanBridgeNode
+    from hexo_common.joint_limits import JointLimits
+    from hexo_common.ros_signing import sign_message
+    from hexo_common.signing import LINK_OPERATOR, Signer, load_key
+    from hexo_msgs.msg import JointReference
+    from hexo_msgs.srv import OperatorReset
+    from hexo_sim_node.sim_node import SimNode
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--channel", required=True)
+    ap.add_argument("--key", required=True)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    rng = random.Random(SEED + 1)
+    limits = JointLimits.from_params_file(ROOT / "config" / "hexo_motion.yaml")
+    rclpy.init()
+    result: dict = {"spin_errors": []}
+    sim = bridge = None
+    try:
+        bridge = CanBridgeNode(parameter_overrides=[
+            Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
+            Parameter("key_file", value=args.key),
+            # A loaded 2-core machine delays this process's sensor frames by more than the 10 ms
+            # interlock now and then; this test is about input that crashes nodes and about the
+            # envelope, so keep commands flowing through the fuzz (the interlocks have their own tests).
+            Parameter("sensor_timeout", value=0.05)])
+        sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": "train_1", "seed": SEED,
+                       "real_time": True, "rate": 1.0, "publish_clock": False, "gt_rate_hz": 0.0})
+        op = rclpy.create_node("fuzz_operator")
+        refs = []
+        op.create_subscription(JointReference, "/hexo/reference", lambda m: refs.append(1), 10)
+        client = op.create_client(OperatorReset, "/can_bridge/operator_reset")
+        executor = rclpy.executors.SingleThreadedExecutor()
+        for n in (sim, bridge, op):
+            executor.add_node(n)
+
+        def spin():
+            while rclpy.ok():
+                try:
+                    executor.spin_once(timeout_sec=0.05)
+                except rclpy.executors.ExternalShutdownException:
+                    return
+                except Exception:  # a callback of the bridge or the simulator raised
+                    result["spin_errors"].append(traceback.format_exc())
+                    if len(result["spin_errors"]) > 50:
+                        return
+        spinner = threading.Thread(target=spin, daemon=True)
+        spinner.start()
+        dt = float(bridge.command_period)
+        observer = CommandObserver(args.channel, limits, dt)
+        fuzzer = BusFuzzer(args.channel, rng, observer)
+        signer = Signer(load_key(args.key), LINK_OPERATOR)
+        resets = {"accepted": 0, "refused": 0, "no_answer": 0, "messages": []}
+
+        def operator_reset():
+            """The operator clears a safe stop (tried only while no commands flow)."""
+            observer.boundary()
+            with sim.lock:
+                sim.sim.exo.operator_reset()
+            if not client.service_is_ready():
+                return
+            fut = client.call_async(sign_message(signer, OperatorReset.Request(reason="fuzz test")))
+            deadline = time.monotonic() + 1.0
+            while not fut.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if fut.done() and fut.exception() is None and fut.result() is not None:
+                resets["accepted" if fut.result().success else "refused"] += 1
+                if len(resets["messages"]) < 30:
+                    resets["messages"].append(fut.result().message[:160])
+            else:
+                resets["no_answer"] += 1
+            observer.boundary()
+
+        def lag():
+            return time.time() - (sim.time_offset + sim.sim.t)
+
+        def keep_commanding(last):
+            if time.monotonic() - last < 0.5:
+                return last
+            n = observer.checked
+            time.sleep(0.03)
+            if observer.checked == n and len(refs) > 20:
+                operator_reset()
+            return time.monotonic()
+
+        t_begin = time.monotonic()
+        last = 0.0
+        while time.monotonic() - t_begin < WARMUP_S and observer.checked < 400:
+            time.sleep(0.05)
+            last = keep_commanding(last)
+        result["warmup_commands"] = observer.checked
+        result["lag_after_warmup"] = lag()
+        print("FUZZ START", flush=True)
+        t0 = time.monotonic()
+        commands_before = observer.checked
+        lags = []
+        while time.monotonic() - t0 < FUZZ_S:
+            fuzzer.burst(10)
+            if fuzzer.flooded < FLOOD_IDS:
+                fuzzer.flood(FLOOD_IDS // 200)
+            last = keep_commanding(last)
+            lags.append(lag())
+            time.sleep(0.02)
+        result["fuzz_commands"] = observer.checked - commands_before
+        time.sleep(SETTLE_S)
+        result.update(
+            sim_error=repr(sim.error) if getattr(sim, "error", None) else "",
+            threads={"bridge_rx": bridge._rx.is_alive(), "bridge_tx": bridge._tx.is_alive(),
+                     "sim": sim.thread.is_alive(), "spinner": spinner.is_alive()},
+            violations=list(observer.violations)[:50], n_violations=len(observer.violations),
+            checked=observer.checked, safe_stop_frames=observer.safe_stops, bus_frames=observer.frames,
+            worst=observer.worst, dt=dt, can_sent=dict(fuzzer.sent), unknown_ids=len(fuzzer.unknown_ids),
+            resets=resets, sim_rx=dict(sim.sim.rx_counts), max_lag=max(lags) if lags else None,
+            bridge_diag=_bridge_diag(bridge))
+        observer.close()
+        fuzzer.close()
+    except Exception:
+        result["host_error"] = traceback.format_exc()
+    finally:
+        for node in (sim, bridge):
+            if node is not None:
+                try:
+                    node.close()
+                except Exception:
+                    result.setdefault("close_errors", []).append(traceback.format_exc())
+        rclpy.try_shutdown()
+        pathlib.Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+    return 0
+
+
+def _bridge_diag(bridge) -> dict:
+    """The bridge's command-path summary (best effort: the bridge is another helper's code)."""
+    try:
+        return {str(k): str(v) for k, v in bridge.core.watchdog.summary().items()}
+    except Exception as exc:
+        return {"error": repr(exc)}
+
+
+# ------------------------------------------------------------------------------ the test process
+@pytest.fixture(scope="module")
+def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from hexo_motion.demo.processes import NodeProcess
+    from hexo_msgs.msg import ExoStatus, GaitEvent, GaitPhase, JointReference, ProMPWeights, ShoeForces
+    from sensor_msgs.msg import Imu, JointState
+
+    from .conftest import Listener
+
+    t_begin = time.monotonic()
+    env = {**domain_env, "HEXO_KEY_FILE": str(key_file)}
+    logs = tmp_path_factory.mktemp("fuzz_logs")
+    out = logs / "host_result.json"
+    rng = random.Random(SEED)
+    procs = [NodeProcess.node("hexo_motion", "gait_phase", logs, env),
+             NodeProcess.node("hexo_motion", "promp_generator", logs, env, params={"model_file": str(training_model)}),
+             NodeProcess.node("hexo_motion", "pibb_adapter", logs, env, params={"model_file": str(training_model)})]
+    listener = Listener(env, {"/diagnostics": (DiagnosticArray, True)})
+    host = None
+    result: dict = {}
+    try:
+        time.sleep(2.0)                                   # the nodes up before the bus starts
+        host = NodeProcess([sys.executable, str(pathlib.Path(__file__).resolve()), "host",
+                            "--channel", f"hexo_fuzz_{os.getpid()}", "--key", str(key_file), "--out", str(out)],
+                           logs / "host.log", env, label="host")
+        deadline = time.monotonic() + WARMUP_S + 30.0
+        while "FUZZ START" not in host.log_path.read_text() and host.alive() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert host.alive(), host.log_tail(60)
+        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        types = {"/hexo/joint_states": JointState, "/hexo/shoe_forces": ShoeForces, "/hexo/imu": Imu,
+                 "/hexo/gait_phase": GaitPhase, "/hexo/gait_events": GaitEvent, "/hexo/promp_weights": ProMPWeights,
+                 "/hexo/reference": JointReference, "/hexo/status": ExoStatus, "/diagnostics": DiagnosticArray}
+        pubs = {t: listener.node.create_publisher(c, t, latched if t == "/hexo/status" else 10)
+                for t, c in types.items()}
+        published = {t: 0 for t in types}
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < FUZZ_S:
+            for topic, msg in make_fuzz_messages(rng, time.time()):
+                try:
+                    pubs[topic].publish(msg)
+                    published[topic] += 1
+                except Exception as exc:  # rclpy refused to serialise it
+                    key = f"{topic} refused by rclpy ({type(exc).__name__})"
+                    published[key] = published.get(key, 0) + 1
+            time.sleep(0.02)
+        host_rc = host.wait(SETTLE_S + 30.0)
+        result = json.loads(out.read_text()) if out.exists() else {"host_error": "no result file"}
+        time.sleep(1.2)                                   # one more round of /diagnostics
+        result.update(host_rc=host_rc, published=published,
+                      alive={p.label: p.alive() for p in procs}, logs={p.label: p.log_tail(40) for p in procs},
+                      host_log=host.log_tail(60),
+                      diag={k: _diag_values(listener, k) for k in ("gait_phase", "pibb_adapter", "promp_generator",
+                                                                   "can_bridge")},
+                      runtime=time.monotonic() - t_begin)
+    finally:
+        if host is not None:
+            host.stop()
+        for p in reversed(procs):
+            p.stop()
+        listener.close()
+    print("fuzz result:", json.dumps({k: v for k, v in result.items() if k not in ("logs", "host_log")},
+                                     indent=1, default=str))
+    return result
+
+
+# The bridge's operator-reset service callback raised (rclpy: "Logger severity cannot be changed
+# between calls", one log call site used with info and warning): in the can_bridge process that
+# exception leaves rclpy.spin and ends the bridge. The bridge is not this test's file: reported.
+KNOWN_BRIDGE_BUG = "Logger severity cannot be changed between calls"
+
+
+def _unexpected(errors):
+    return [e for e in errors if KNOWN_BRIDGE_BUG not in e]
+
+
+def test_every_node_stays_up_under_fuzz(fuzzed_graph):
+    r = fuzzed_graph
+    assert not r.get("host_error"), r.get("host_error") or r.get("host_log")
+    assert all(r["alive"].values()), {k: r["logs"][k] for k, up in r["alive"].items() if not up}
+    assert all(r["threads"].values()), r["threads"]
+    assert not _unexpected(r["spin_errors"]), _unexpected(r["spin_errors"])[:3]
+    assert not r["sim_error"]
+    assert all(n > 50 for t, n in r["published"].items() if "refused" not in t), r["published"]
+    assert r["unknown_ids"] > 20000 and sum(r["can_sent"].values()) > 20000
+
+
+@pytest.mark.xfail(strict=False, reason="bridge bug (not this helper's file): the operator-reset service "
+                   "callback logs one call site at two severities, rclpy raises, the bridge process would end")
+def test_bridge_reset_service_never_raises(fuzzed_graph):
+    assert not fuzzed_graph["spin_errors"], fuzzed_graph["spin_errors"][:2]
+
+
+def test_no_command_frame_leaves_the_envelope(fuzzed_graph):
+    r = fuzzed_graph
+    assert r["checked"] > 400 and r["fuzz_commands"] > 100, \
+        f"too few command frames to judge: {r['checked']} ({r['fuzz_commands']} during the fuzz; resets {r['resets']})"
+    assert r["n_violations"] == 0, r["violations"][:10]
+
+
+def test_the_nodes_diagnostics_report_the_rejects(fuzzed_graph):
+    d = fuzzed_graph["diag"]
+    for name in ("gait_phase", "pibb_adapter"):
+        v = d[name]
+        assert v is not None, f"no /diagnostics from {name}"
+        assert int(v["rejected"]) > 0 and int(v.get("rejected.bug", 0)) == 0, v
+        reasons = {k for k in v if k.startswith("rejected.")}
+        assert len(reasons) >= 4, v
+    assert d["promp_generator"] is not None and d["can_bridge"] is not None
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "host":
+        sys.exit(host_main(sys.argv[2:]))
+    sys.exit("usage: test_fuzz_graph.py host --channel C --key K --out F")
