@@ -44,7 +44,7 @@ def test_the_model_alone_and_the_adapted_reference_are_scored_against_the_wearer
     assert "| someone | 6 | 0.010/0.020 | 0.050/0.100 |" in row and "6/6 of 6" in row
 
 
-def test_held_samples_are_left_out_and_worse_cycles_are_counted():
+def test_cycles_with_held_samples_are_left_out_and_worse_cycles_are_counted():
     w = walk()
     s = w["series"]
     held = (s["ref_t"] >= 2.0) & (s["ref_t"] < 2.5)            # half of cycle 3 held, far off
@@ -54,9 +54,11 @@ def test_held_samples_are_left_out_and_worse_cycles_are_counted():
     s["ref_q"][worse, 0] = s["wearer_q"][worse, 0] + 0.08
     c = without_adaptation(w, constant_model())
     per = np.array(c["per_cycle_adapted"])
-    np.testing.assert_allclose(per[2], [0.01, 0.02], atol=1e-9)   # the held half does not count
-    np.testing.assert_allclose(per[4], [0.08, 0.02], atol=1e-9)
-    assert c["cycles_better"] == [5, 6]
+    # cycle 3 contains held samples: not walked under control, scored for neither reference
+    assert c["cycles"] == 5 and per.shape == (5, 2) and len(c["per_cycle_prior"]) == 5
+    np.testing.assert_allclose(per[[0, 1, 4]], np.tile([0.01, 0.02], (3, 1)), atol=1e-9)
+    np.testing.assert_allclose(per[3], [0.08, 0.02], atol=1e-9)    # cycle 5
+    assert c["cycles_better"] == [4, 5]
 
 
 def test_a_walk_without_ground_truth_is_refused():

@@ -8,6 +8,13 @@
    weights for that leg reach a subscriber (the generator adopts weights that arrive within the
    first 15 % of a cycle at once), in simulated ms (= wall ms at --rate 1).
 (Recorder throughput: `hexo-bag-bench`.)
+
+Every node signs or verifies commands with a key of this run (a temp dir, mode 0600, exported as
+$HEXO_KEY_FILE). The closed loop is only a result when it ran under control: the operator step
+(demo.operator) enables the drives once references flow, and the run's safe stops, interlock
+trips, operator resets, held and envelope-limited samples and the worst commanded rates are counted
+(demo.control, from /hexo/status, /hexo/reference and /hexo/command_sent). A run with a safe stop
+prints "this run safe-stopped (...)" instead of its heel strike -> weights numbers.
 """
 from __future__ import annotations
 
@@ -36,9 +43,13 @@ class _Listener:
         from rclpy.qos import qos_profile_sensor_data
         self.node = rclpy.create_node("hexo_bench_listener", context=context)
         self.data = {t: [] for t in topics}
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        status_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for topic, (cls, reliable) in topics.items():
+            qos = status_qos if reliable == "status" else 100 if reliable else qos_profile_sensor_data
             self.node.create_subscription(cls, topic, lambda m, t=topic: self.data[t].append((time.monotonic(), m)),
-                                          100 if reliable else qos_profile_sensor_data)
+                                          qos)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.running = True
@@ -72,12 +83,17 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
 
-    from hexo_msgs.msg import GaitEvent, GaitPhase, JointReference, ProMPWeights
+    from hexo_msgs.msg import ExoStatus, GaitEvent, GaitPhase, JointCommand, JointReference, ProMPWeights
 
+    from hexo_common.signing import create_key_file
+
+    from ..demo import control
     from ..demo.processes import NodeProcess, ros_env
-    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200))
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     tmp = tempfile.mkdtemp(prefix="hexo-bench-graph-")
+    key = os.path.join(tmp, "command.key")
+    create_key_file(key)
+    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200), extra={"HEXO_KEY_FILE": key})
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     model = os.path.join(tmp, "model.json")
     _model(model)
     context = rclpy.context.Context()
@@ -108,10 +124,13 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         out["reference_rate_hz"] = float((len(refs) - 1) / (arrivals[-1] - arrivals[0])) if len(refs) > 1 else 0.0
         out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(stamps) - 0.002) * 1e3)
         out["reference_arrival_jitter_ms"] = _quantiles(np.abs(np.diff(arrivals) - 0.002) * 1e3)
+        out["reference_held"] = int(sum(1 for _, m in refs if m.status == m.HOLD))
+        out["reference_count"] = len(refs)
 
         # 2. heel strike -> new weights live, closed loop on simulated time
-        listener = _Listener({"/hexo/gait_events": (GaitEvent, True), "/hexo/promp_weights": (ProMPWeights, True)},
-                             context)
+        listener = _Listener({"/hexo/gait_events": (GaitEvent, True), "/hexo/promp_weights": (ProMPWeights, True),
+                              "/hexo/status": (ExoStatus, "status"), "/hexo/reference": (JointReference, True),
+                              "/hexo/command_sent": (JointCommand, True)}, context)
         common = {"use_sim_time": True}
         procs = [NodeProcess.node("hexo_motion", "gait_phase", tmp, env, params=common),
                  NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={**common, "model_file": model}),
@@ -120,11 +139,21 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         sim = NodeProcess.module("hexo_motion.demo.sim_host", tmp, env, label="sim_host",
                                  args=["--subject", "new_short_light", "--duration", str(2 * seconds),
                                        "--rate", str(rate), "--channel", "hexo_bench"])
+        operator = NodeProcess.module("hexo_motion.demo.operator", tmp, env, label="operator")
         sim.wait(4 * seconds / rate + 60)
         time.sleep(0.5)
-        for p in (*procs, sim):
+        for p in (*procs, operator, sim):
             p.stop()
         listener.close()
+        data = listener.data
+        record = control.record_from_messages(
+            [(int(a * 1e9), 0, m) for a, m in data["/hexo/status"]],
+            [(int(a * 1e9), 0, m) for a, m in data["/hexo/reference"]],
+            [(int(a * 1e9), 0, m) for a, m in data["/hexo/command_sent"]],
+            topics=[t for t, v in data.items() if v])
+        summary = control.summarize(record, control.load_limits())
+        out["control"] = control.public(summary)
+        out["refused"] = control.refusal(summary, "run")
 
         def t(s):
             return s.sec + s.nanosec * 1e-9
@@ -140,6 +169,8 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         out["closed_loop_rate"] = rate
     finally:
         rclpy.shutdown(context=context)
+        os.remove(key)                  # the key of this run only; the logs stay in tmp
+    out["logs"] = tmp
     return out
 
 
@@ -153,6 +184,26 @@ def main(args) -> int:
         print(f"reference: {r:.0f} Hz received; period jitter (stamps) p50 {j.get('p50', float('nan')):.3f} ms, "
               f"p99 {j.get('p99', float('nan')):.3f} ms; arrival jitter p50 {a.get('p50', float('nan')):.3f} ms, "
               f"p99 {a.get('p99', float('nan')):.3f} ms")
-        print(f"heel strike -> new weights at the generator (n={h.get('n')}): p50 {h.get('p50', float('nan')):.1f} ms, "
-              f"p99 {h.get('p99', float('nan')):.1f} ms (simulated time, closed loop at {result['closed_loop_rate']} x)")
+        if result.get("reference_held"):
+            print(f"  ({result['reference_held']} of {result['reference_count']} references held: the generator's "
+                  "phase input was stale)")
+        print(format_closed_loop(result))
     return 0
+
+
+def format_closed_loop(result: dict) -> str:
+    """The closed-loop lines: its command-path accounting, then heel strike -> weights, or instead
+    "this run safe-stopped (...)" when it was not under control."""
+    c, h = result["control"], result["heel_strike_to_weights_ms"]
+    reasons = ", ".join(f"{r} x{n}" for r, n in c["safe_stop_reasons"].items())
+    lines = [f"closed loop at {result['closed_loop_rate']} x: safe stops {c['safe_stops']}"
+             + (f" ({reasons})" if reasons else "") + f", interlock trips {c['interlock_trips']}, operator resets "
+             f"{c['operator_resets']}, held references {c['held']} of {c['references']} "
+             f"({100 * c['held_fraction']:.1f} %), envelope-limited generator {c['generator_limited']} / bridge "
+             f"{c['bridge_limited']} of {c['commands']} commands, envelope violations {c['violations']}"]
+    if result.get("refused"):
+        lines.append(f"{result['refused']}: no closed-loop timing from it")
+    else:
+        lines.append(f"heel strike -> new weights at the generator (n={h.get('n')}): p50 {h.get('p50', float('nan')):.1f} ms, "
+                     f"p99 {h.get('p99', float('nan')):.1f} ms (simulated time, closed loop at {result['closed_loop_rate']} x)")
+    return "\n".join(lines)

@@ -30,7 +30,8 @@ import time
 
 import numpy as np
 
-from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, per_cycle_rmse, series_summary
+from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, cycle_exclusions, per_cycle_rmse, series_summary
+from . import control
 from .processes import NodeProcess, native_vcan, ros_env
 
 TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
@@ -40,8 +41,11 @@ TEST_SUBJECTS = (
     ("new_speed_changes", "changes speed several times"),
 )
 RECORDED = ["/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
-            "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth", "/hexo/status"]
+            "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth", "/hexo/status",
+            "/hexo/command_sent", "/diagnostics"]
 LEFT = ("left_hip", "left_knee")
+NO_CYCLE = "no cycle walked under control"
+LIMITS_FILE = "hexo_motion.yaml"      # the params file (joint limits) of the run, copied into --out
 
 
 def _say(text: str) -> None:
@@ -118,17 +122,22 @@ class Walk:
 
 # ------------------------------------------------------------------------------------------------
 def _series(bag: pathlib.Path):
-    """Arrays the report needs from a test walk's bag."""
+    """Arrays the report needs from a test walk's bag, and its command-path record (demo.control)."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
     (ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, ph_t, ph_rate, ph_z,
      w_t, w_q) = ([] for _ in range(14))
+    raw = {control.STATUS: [], control.REFERENCE: [], control.COMMAND: [], control.DIAGNOSTICS: []}
 
     def sec(stamp):
         return stamp.sec + stamp.nanosec * 1e-9
     for m in reader.messages(["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation",
-                              "/hexo/gait_phase", "/hexo/sim/ground_truth"]):
+                              "/hexo/gait_phase", "/hexo/sim/ground_truth", *control.TOPICS]):
         msg = reader.deserialize(m)
+        if msg is None:
+            continue
+        if m.topic in raw:
+            raw[m.topic].append(msg if m.topic == control.DIAGNOSTICS else (m.log_time, m.sequence, msg))
         if m.topic == "/hexo/reference":
             names = list(msg.joint_names)
             ref_t.append(sec(msg.header.stamp))
@@ -154,45 +163,66 @@ def _series(bag: pathlib.Path):
             names = list(msg.joint_names)
             w_t.append(sec(msg.header.stamp))
             w_q.append([msg.wearer_position[names.index(j)] for j in LEFT])
-    return {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, ref_hold=ref_hold,
-                                                        js_t=js_t, js_q=js_q, js_e=js_e,
-                                                        strikes=strikes, updates=updates, first_before=first_before,
-                                                        phase_t=ph_t, phase_rate=ph_rate, phase=ph_z,
-                                                        wearer_t=w_t, wearer_q=w_q).items()}
+    series = {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, ref_hold=ref_hold,
+                                                          js_t=js_t, js_q=js_q, js_e=js_e,
+                                                          strikes=strikes, updates=updates,
+                                                          first_before=first_before,
+                                                          phase_t=ph_t, phase_rate=ph_rate, phase=ph_z,
+                                                          wearer_t=w_t, wearer_q=w_q).items()}
+    for k, width in (("ref_q", 2), ("js_q", 2), ("js_e", 2), ("wearer_q", 2), ("first_before", 2)):
+        series[k] = series[k].reshape(-1, width)
+    record = control.record_from_messages(raw[control.STATUS], raw[control.REFERENCE], raw[control.COMMAND],
+                                          raw[control.DIAGNOSTICS], js_t[-1] if js_t else np.inf,
+                                          reader.topics())
+    return series, record
 
 
-def _not_held(s: dict, times):
-    """(references not held, samples at `times` whose nearest reference was not held)."""
-    tracking = s["ref_hold"] == 0
-    near = np.clip(np.searchsorted(s["ref_t"], times), 0, s["ref_t"].size - 1)
-    return tracking, tracking[near]
+def _excluded(result: dict) -> np.ndarray:
+    """Per cycle of result["strikes"]: True when it was not walked under control (held reference,
+    safe stop, drives not yet enabled), from the control summary when there is one, else from the
+    held references alone."""
+    strikes = result["strikes"]
+    if "control" in result and "cycles" in result["control"]:
+        return np.array([bool(c) for c in result["control"]["cycles"]], bool)
+    s = result["series"]
+    held_t = s["ref_t"][s["ref_hold"] > 0]
+    return np.array([bool(c) for c in cycle_exclusions(strikes, [], held_t)], bool)
 
 
-def analyse(bag: pathlib.Path) -> dict:
-    """Table-3 numbers of one adapted walk (left leg, as the paper shows).
+def analyse(bag: pathlib.Path, limits=None) -> dict:
+    """Table-3 numbers of one adapted walk (left leg, as the paper shows), with its control summary.
 
     Cycle 1 is the wearer's first complete cycle, walked before any reference existed: its R is
-    the offline model's error on it (the adapter's first report, `cost_before`), the paper's
-    "first step before learning". Every later cycle's R is the reference actually sent vs the
-    encoder, cycle by cycle."""
-    s = _series(bag)
+    the offline model's error on it (the adapter's first report, `cost_before`, a comparison of
+    the model with the wearer's free walk: nothing was commanded), the paper's "first step before
+    learning". Every later cycle's R is the reference actually sent vs the encoder, cycle by
+    cycle, and ONLY for cycles walked under control: a cycle that contains a held reference
+    sample, a safe stop or time before the drives were enabled is not scored (demo.control).
+    A stage with a safe stop gets no numbers at all: ``refused`` says why."""
+    s, record = _series(bag)
     if s["ref_t"].size < 10 or s["strikes"].size < 3 or s["first_before"].size == 0:
         raise RuntimeError(f"{bag}: too little data to evaluate ({s['ref_t'].size} references, "
                            f"{s['strikes'].size} left heel strikes, {s['updates'].size} adaptation reports)")
     strikes = s["strikes"][s["strikes"] >= s["ref_t"][0]]
-    # Samples where the generator HELD (its phase input was stale: on a busy machine the Python
-    # graph sometimes lags the simulator by > 100 ms) say nothing about the adaptation; they are
-    # left out of R and counted instead.
-    tracking, keep = _not_held(s, s["js_t"])
-    live = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], s["js_t"][keep], s["js_q"][keep], strikes)
+    summary = control.summarize(record, limits if limits is not None else control.load_limits(), strikes)
+    out = {"series": s, "strikes": strikes, "control": summary,
+           "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
+           "updates": int(s["updates"].size), "held_fraction": summary["held_fraction"]}
+    why = control.refusal(summary)
+    excluded = _excluded(out)
+    live = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    live[excluded] = np.nan
+    if why is None and not np.isfinite(live).any():
+        why = NO_CYCLE
+    if why is not None:
+        out["refused"] = why
+        return out
     r = np.vstack([s["first_before"][:1], live])
     joints = [series_summary(r[:, j]) for j in range(r.shape[1])]
-    return {"per_cycle_rmse": r.tolist(), "before": [j["before"] for j in joints],
-            "after": [j["after"] for j in joints], "convergence": [j["convergence_cycle"] for j in joints],
-            "cycles": joints[0]["cycles"],
-            "update_time_ms": float(np.median(s["updates"]) * 1e3) if s["updates"].size else float("nan"),
-            "updates": int(s["updates"].size), "held_fraction": float(1.0 - tracking.mean()),
-            "series": s, "strikes": strikes}
+    out.update({"per_cycle_rmse": r.tolist(), "before": [j["before"] for j in joints],
+                "after": [j["after"] for j in joints], "convergence": [j["convergence_cycle"] for j in joints],
+                "cycles": joints[0]["cycles"]})
+    return out
 
 
 def without_adaptation(result: dict, model) -> dict:
@@ -204,17 +234,18 @@ def without_adaptation(result: dict, model) -> dict:
     estimate (never adapted). Both against the motion the wearer produces on their own (the
     simulator's `wearer_position`), not the encoder: in assist mode the exoskeleton pulls the
     joint toward whichever reference it is sent (q = q_w + alpha (r - q_w)), which would favour
-    the one that was sent. In zero-force mode (the demo) the two agree up to encoder counts."""
+    the one that was sent. In zero-force mode (the demo) the two agree up to encoder counts.
+    Cycles not walked under control (a held reference, a safe stop) are left out of both."""
     s = result["series"]
     if s["wearer_t"].size < 2 or s["phase_t"].size < 2:
         raise RuntimeError("the walk has no simulator ground truth or no gait phase to compare against")
     idx = [model.joint_index(j) for j in LEFT]
     prior_q = np.asarray(model.mean_trajectory(np.mod(s["phase"], 1.0)))[:, idx]
-    tracking, keep = _not_held(s, s["wearer_t"])     # held samples are left out of both
-    w_t, w_q = s["wearer_t"][keep], s["wearer_q"][keep]
-    adapted = per_cycle_rmse(s["ref_t"][tracking], s["ref_q"][tracking], w_t, w_q, result["strikes"])
+    w_t, w_q = s["wearer_t"], s["wearer_q"]
+    adapted = per_cycle_rmse(s["ref_t"], s["ref_q"], w_t, w_q, result["strikes"])
     prior = per_cycle_rmse(s["phase_t"], prior_q, w_t, w_q, result["strikes"])
-    both = ~np.isnan(adapted).any(axis=1) & ~np.isnan(prior).any(axis=1)
+    excluded = _excluded(result)
+    both = ~np.isnan(adapted).any(axis=1) & ~np.isnan(prior).any(axis=1) & ~excluded
     adapted, prior = adapted[both], prior[both]
 
     def med(r, last=None):
@@ -228,42 +259,69 @@ def without_adaptation(result: dict, model) -> dict:
 def without_adaptation_table(rows: list[tuple[str, dict]]) -> str:
     lines = ["| subject | cycles | adapted, last 5 | offline model, last 5 | adapted, all | offline model, all | "
              "cycles where adapted is better (hip/knee) |", "|---|---|---|---|---|---|---|"]
+    refused = []
     for subject, c in rows:
+        if "refused" in c:
+            refused.append(f"- {subject}: {c['refused']}")
+            continue
         a5, p5, aa, pa = c["adapted_last"], c["prior_last"], c["adapted_all"], c["prior_all"]
         lines.append(f"| {subject} | {c['cycles']} | {a5[0]:.3f}/{a5[1]:.3f} | {p5[0]:.3f}/{p5[1]:.3f} | "
                      f"{aa[0]:.3f}/{aa[1]:.3f} | {pa[0]:.3f}/{pa[1]:.3f} | "
                      f"{c['cycles_better'][0]}/{c['cycles_better'][1]} of {c['cycles']} |")
-    return "\n".join(lines)
+    if len(lines) == 2:
+        lines = ["(no stage walked under control: no table)"]
+    return "\n".join(lines + ([""] if refused else []) + refused)
 
 
-def analyse_torque(bag: pathlib.Path) -> dict:
-    """Black-box walk: RMS interaction torque (left hip/knee, Nm) and tracking R per cycle."""
-    s = _series(bag)
+def analyse_torque(bag: pathlib.Path, limits=None) -> dict:
+    """Black-box walk: RMS interaction torque (left hip/knee, Nm) and tracking R per cycle, from
+    the cycles walked under control only (``refused`` when the stage safe-stopped)."""
+    s, record = _series(bag)
     strikes = s["strikes"][s["strikes"] >= (s["ref_t"][0] if s["ref_t"].size else np.inf)]
-    if strikes.size < 6:
-        raise RuntimeError(f"{bag}: only {strikes.size} left heel strikes with a reference")
+    summary = control.summarize(record, limits if limits is not None else control.load_limits(), strikes)
+    out = {"control": summary}
+    why = control.refusal(summary)
+    if why is None and strikes.size < 6:
+        why = f"only {strikes.size} left heel strikes with a reference"
+    excluded = np.array([bool(c) for c in summary["cycles"]], bool)
+    if why is None and (~excluded).sum() < 2:
+        why = NO_CYCLE
+    if why is not None:
+        out["refused"] = why
+        return out
     torque = np.full((strikes.size - 1, 2), np.nan)
     for c, (a, b) in enumerate(zip(strikes[:-1], strikes[1:])):
         sel = (s["js_t"] >= a) & (s["js_t"] < b)
-        if sel.sum() > 2:
+        if sel.sum() > 2 and not excluded[c]:
             torque[c] = np.sqrt(np.nanmean(s["js_e"][sel] ** 2, axis=0))
     r = per_cycle_rmse(s["ref_t"], s["ref_q"], s["js_t"], s["js_q"], strikes)
+    keep = ~excluded
+    torque, r = torque[keep], r[keep]
     k = 4
-    return {"cycles": int(torque.shape[0]), "torque_first": np.nanmean(torque[:k], axis=0).tolist(),
-            "torque_last": np.nanmean(torque[-k:], axis=0).tolist(), "rmse_first": np.nanmean(r[:k], axis=0).tolist(),
-            "rmse_last": np.nanmean(r[-k:], axis=0).tolist(), "per_cycle_torque": torque.tolist()}
+    out.update({"cycles": int(torque.shape[0]), "torque_first": np.nanmean(torque[:k], axis=0).tolist(),
+                "torque_last": np.nanmean(torque[-k:], axis=0).tolist(), "rmse_first": np.nanmean(r[:k], axis=0).tolist(),
+                "rmse_last": np.nanmean(r[-k:], axis=0).tolist(), "per_cycle_torque": torque.tolist()})
+    return out
 
 
 def table3(rows: list[tuple[str, str, dict]]) -> str:
+    """Table 3 of the stages walked under control; a stage with a safe stop (or no cycle walked
+    under control) is a line saying so INSTEAD of a row: never a number from it."""
     lines = ["| subject | note | cycles | RMSE before (hip/knee, rad) | RMSE after (hip/knee, rad) | "
              "convergence cycle (hip/knee) | update time (ms, median) | reference held |",
              "|---|---|---|---|---|---|---|---|"]
+    refused = []
     for subject, note, a in rows:
+        if "refused" in a:
+            refused.append(f"- {subject}: {a['refused']}")
+            continue
         b, f = a["before"], a["after"]
         c = ["-" if x is None else x for x in a["convergence"]]
         lines.append(f"| {subject} | {note} | {a['cycles']} | {b[0]:.3f}/{b[1]:.3f} | {f[0]:.3f}/{f[1]:.3f} | "
                      f"{c[0]}/{c[1]} | {a['update_time_ms']:.2f} | {100 * a['held_fraction']:.1f} % |")
-    return "\n".join(lines)
+    if len(lines) == 2:
+        lines = ["(no stage walked under control: no table)"]
+    return "\n".join(lines + ([""] if refused else []) + refused)
 
 
 def plot_adaptation(result: dict, path: pathlib.Path, title: str, speed: bool = False) -> None:
@@ -296,25 +354,52 @@ def plot_adaptation(result: dict, path: pathlib.Path, title: str, speed: bool = 
     plt.close(fig)
 
 
-def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_bag, header: str) -> str:
-    """Table 3, the same steps without adaptation, the black-box table and the figures, from the
-    recorded bags (so `--reanalyse` gives the numbers of a finished run again)."""
+def _stage_name(bag: pathlib.Path) -> str:
+    return pathlib.Path(bag).name
+
+
+def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_bag, header: str,
+           train_bags=(), limits=None) -> str:
+    """Table 3, the same steps without adaptation, the black-box table, the command path of every
+    stage and the figures, from the recorded bags (so `--reanalyse` gives the numbers of a finished
+    run again). Only what was walked under control is scored (demo.control)."""
     from ..core import promp_io
     model = promp_io.load(model_path)
-    rows, results, cf_rows = [], {}, []
+    limits = limits if limits is not None else control.load_limits(_limits_file(out))
+    rows, results, cf_rows, stages = [], {}, [], {}
+    for bag in train_bags:
+        stages[_stage_name(bag)] = control.summarize(control.read_control(bag), limits)
     for (subj, note), bag in zip(TEST_SUBJECTS, test_bags):
-        res = analyse(bag)
-        cf = without_adaptation(res, model)
+        try:
+            res = analyse(bag, limits)
+        except RuntimeError as exc:       # too little data: no result, and the report goes on
+            res = {"refused": f"{NO_CYCLE} ({exc})"}
+        if "control" in res:
+            stages[_stage_name(bag)] = res["control"]
+        if "refused" in res:
+            cf = {"refused": res["refused"]}
+        else:
+            try:
+                cf = without_adaptation(res, model)
+            except RuntimeError as exc:
+                cf = {"refused": str(exc)}
+            if not cf.get("refused") and cf["cycles"] == 0:
+                cf = {"refused": NO_CYCLE}
         rows.append((subj, note, res))
         cf_rows.append((subj, cf))
-        results[subj] = {k: v for k, v in res.items() if k not in ("series", "strikes")}
+        results[subj] = {k: v for k, v in res.items() if k not in ("series", "strikes", "control")}
         results[subj]["without_adaptation"] = cf
-    plot_adaptation(rows[0][2], out / "fig8_adaptation.png", f"Adaptation, {rows[0][0]} (cf. paper Fig. 8)")
-    plot_adaptation(rows[2][2], out / "fig9_speed_change.png", f"Speed changes, {rows[2][0]} (cf. paper Fig. 9)",
-                    speed=True)
+    for (subj, _), (_, _, res), path, title, speed in (
+            (TEST_SUBJECTS[0], rows[0], "fig8_adaptation.png", "Adaptation, {} (cf. paper Fig. 8)", False),
+            (TEST_SUBJECTS[2], rows[2], "fig9_speed_change.png", "Speed changes, {} (cf. paper Fig. 9)", True)):
+        if "series" in res and res["strikes"].size >= 2:
+            title = title.format(subj) + (" - NOT A RESULT: " + res["refused"] if "refused" in res else "")
+            plot_adaptation(res, out / path, title, speed=speed)
     defs = "\n".join(f"- {k}: {v}" for k, v in DEFINITIONS.items())
-    defs += ("\n- reference held: share of reference samples the generator held because its phase input was "
-             "stale (> 100 ms); they are left out of R")
+    defs += ("\n- walked under control: a cycle is scored only when the drives were commanded by the graph all "
+             "through it: no held reference sample (the generator's phase input was stale), no safe stop, not "
+             "before the operator reset enabled the drives; a stage with any safe stop gets no numbers at all"
+             "\n- reference held: share of reference samples the generator held (status HOLD)")
     text = (f"# HEXO closed-loop demo\n\n{header}\n\n{table3(rows)}\n\nDefinitions:\n{defs}\n\n"
             "Paper Table 3 (ProMP-PI^BB after adaptation): 0.048/0.039, 0.065/0.089, 0.057/0.061 rad; "
             "convergence at the 3rd-5th cycle.\n\n"
@@ -325,21 +410,55 @@ def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_
             "it is sent; the offline model is evaluated at the generator's own phase estimate.\n")
     if torque_bag is not None:
         subj = TEST_SUBJECTS[0][0]
-        t = analyse_torque(torque_bag)
-        results["interaction_torque_" + subj] = t
-        text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}, {t['cycles']} cycles\n\n"
-                 f"| | first 4 cycles | last 4 cycles |\n|---|---|---|\n"
-                 f"| RMS interaction torque hip/knee (Nm) | {t['torque_first'][0]:.2f}/{t['torque_first'][1]:.2f} | "
-                 f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
-                 f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
-                 f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
-                 "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12, "
-                 "each weight judged by its joint's torque where its basis is active "
-                 "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
-                 "against the recorded cycle.\n")
+        try:
+            t = analyse_torque(torque_bag, limits)
+        except RuntimeError as exc:
+            t = {"refused": f"{NO_CYCLE} ({exc})"}
+        if "control" in t:
+            stages[_stage_name(torque_bag)] = t["control"]
+        results["interaction_torque_" + subj] = {k: v for k, v in t.items() if k != "control"}
+        if "refused" in t:
+            text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}\n\n"
+                     f"**{t['refused']}**: no result from this stage.\n")
+        else:
+            text += (f"\n## Black-box adaptation (cost = interaction torque), {subj}, {t['cycles']} cycles\n\n"
+                     f"| | first 4 cycles | last 4 cycles |\n|---|---|---|\n"
+                     f"| RMS interaction torque hip/knee (Nm) | {t['torque_first'][0]:.2f}/{t['torque_first'][1]:.2f} | "
+                     f"{t['torque_last'][0]:.2f}/{t['torque_last'][1]:.2f} |\n"
+                     f"| tracking R hip/knee (rad) | {t['rmse_first'][0]:.3f}/{t['rmse_first'][1]:.3f} | "
+                     f"{t['rmse_last'][0]:.3f}/{t['rmse_last'][1]:.3f} |\n\n"
+                     "One perturbed rollout is walked per cycle and a mean update every 4 cycles reuses the last 12, "
+                     "each weight judged by its joint's torque where its basis is active "
+                     "(core/torque_adapter.py); compare the tracking mode above, which scores 50 rollouts per cycle "
+                     "against the recorded cycle. Only cycles walked under control count.\n")
+    text += "\n" + command_path_section(stages)
+    results["control"] = {name: control.public(sm) for name, sm in stages.items()}
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return text
+
+
+def command_path_section(stages: dict) -> str:
+    """Per stage: safe stops, resets, interlock trips, held and limited samples, scored cycles, and
+    the worst commanded position rate of /hexo/reference and /hexo/command_sent next to the limits."""
+    total = sum(sm["violations"] for sm in stages.values())
+    stopped = [n for n, sm in stages.items() if control.safe_stopped(sm)]
+    lines = ["## The command path, per stage", "",
+             f"Envelope violations in all stages (/hexo/reference and /hexo/command_sent): {total}"
+             + (" (must be 0)" if total else "") + "; stages with a safe stop: "
+             + (", ".join(stopped) if stopped else "none") + ".",
+             "Rates are computed from the recorded positions (rate = abs(q_k - q_k-1) / T, acceleration = "
+             "abs(q_k+1 - 2 q_k + q_k-1) / T^2, T = the stream's period; a message the recording lacks "
+             "is not taken as a step), each cell `joint worst/limit`.", ""]
+    for name, sm in stages.items():
+        lines += [control.format_stage(name, sm), ""]
+    return "\n".join(lines)
+
+
+def _limits_file(out: pathlib.Path):
+    """The params file of the run (copied at its start), else None (the installed one)."""
+    path = out / LIMITS_FILE
+    return path if path.is_file() else None
 
 
 def _reanalyse(out: pathlib.Path) -> int:
@@ -350,10 +469,24 @@ def _reanalyse(out: pathlib.Path) -> int:
         _say(f"hexo-demo --reanalyse: {out} is not a finished demo run; missing: {', '.join(missing)}")
         return 2
     torque = out / "bags" / f"torque_{TEST_SUBJECTS[0][0]}"
+    train = [out / "bags" / f"train_{i + 1}" for i in range(len(TRAIN_SUBJECTS))]
     text = report(out, model_path, test_bags, torque if torque.exists() else None,
-                  f"Re-analysed from the bags in {out / 'bags'}; left leg (as in the paper).")
+                  f"Re-analysed from the bags in {out / 'bags'}; left leg (as in the paper).",
+                  train_bags=[b for b in train if b.exists()])
     _say(text)
     return 0
+
+
+def _run_key(out: pathlib.Path):
+    """A command signing key of this run only (a temp dir, mode 0600): every node the demo starts
+    gets it as $HEXO_KEY_FILE; removed when the run ends."""
+    import tempfile
+
+    from hexo_common.signing import create_key_file
+    folder = pathlib.Path(tempfile.mkdtemp(prefix="hexo-demo-key-"))
+    path = folder / "command.key"
+    create_key_file(str(path))
+    return folder, path
 
 
 def main(argv=None) -> int:
@@ -374,7 +507,18 @@ def main(argv=None) -> int:
     if args.reanalyse:
         return _reanalyse(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200))
+    key_dir, key = _run_key(out)
+    try:
+        return _walk_all(args, out, key)
+    finally:
+        shutil.rmtree(key_dir, ignore_errors=True)
+
+
+def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
+    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200), extra={"HEXO_KEY_FILE": str(key)})
+    limits_src = control.limits_file()
+    shutil.copyfile(limits_src, out / LIMITS_FILE)
+    limits = control.load_limits(out / LIMITS_FILE)
     if native_vcan():
         bus = "socketcan"
         _say("CAN: native SocketCAN vcan0 found: simulator and bridge run as separate processes on it.")
@@ -384,6 +528,9 @@ def main(argv=None) -> int:
              "type vcan && sudo ip link set up vcan0`); using python-can's in-process virtual bus instead "
              "(simulator and bridge share one process).")
     _say(f"DDS: shared-memory transport only, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; outputs in {out}")
+    _say(f"Commands are signed with a key of this run only ({key}, mode 0600, removed at the end); joint limits "
+         f"from {limits_src} (copied to {out / LIMITS_FILE}). The bridge starts stopped: once references flow, "
+         "the operator step enables the drives (signed operator reset, then the ARM's reset).")
     walk = Walk(out, env, bus, args.rate)
 
     _say("\n[1/3] Training subjects walk in zero-force mode (recorded to MCAP)")
@@ -411,7 +558,8 @@ def main(argv=None) -> int:
         torque_bag = walk.run(f"torque_{subj}", subj, args.torque_seconds, args.seed + 20, model=model_path,
                               adapter_params={"cost_mode": "interaction_torque"})
     text = report(out, model_path, test_bags, torque_bag,
-                  f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.")
+                  f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.",
+                  train_bags=train_bags, limits=limits)
     _say("\n" + text)
     _say(f"bags: {out / 'bags'}   plots: {out}/fig*.png   report: {out / 'results.md'}")
     return 0

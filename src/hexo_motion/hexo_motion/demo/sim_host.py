@@ -3,7 +3,8 @@
 python-can's `virtual` interface only connects buses of the same process, so where no SocketCAN
 vcan0 exists (this development machine's kernel has none) the simulator and the bridge share a
 process and a virtual channel; everything else of the graph still runs in its own process over
-DDS. With a vcan0 the demo starts `sim` and `can_bridge` as separate processes instead.
+DDS. With a vcan0 the demo starts `sim` and `can_bridge` as separate processes instead. The bridge
+starts stopped: `python -m hexo_motion.demo.operator` (or `hexo-operator reset`) enables the drives.
 
     python -m hexo_motion.demo.sim_host --subject new_speed_change --duration 20 [--rate 1.0]
         [--mode zero_force] [--seed 0] [--ros-args ...]
@@ -36,11 +37,10 @@ def main(argv=None) -> int:
     # (the graph's nodes run with use_sim_time). The bridge keeps those frame stamps.
     bridge = CanBridgeNode(parameter_overrides=[
         Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
-        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel"),
-        # The watchdog counts wall time (as it must on a real bus). Slowed down, 100 ms of
-        # simulated time last 0.1/rate s: keep the real timeout in simulated time, or a busy
-        # moment of this process latches a safe stop that the simulated drives would not need.
-        Parameter("watchdog_timeout", value=0.1 / args.rate if 0 < args.rate < 1 else 0.1)])
+        # Every age check of the bridge (watchdog, stale sensors, reference age) runs on its node
+        # clock, i.e. on simulated time here: no timeout is scaled by the rate by hand. The command
+        # signing key comes from $HEXO_KEY_FILE (the demo sets it to its per-run key).
+        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel")])
     sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
                    "mode": args.mode, "duration": args.duration, "real_time": False,
                    "rate": args.rate, "publish_clock": True,

@@ -2,6 +2,8 @@
 
 Every command exits 0 on success and 2 with a one-line ``error: ...`` on stderr for bad input
 (missing/corrupt/truncated bag, unknown data format, bad model file), so scripts can rely on it.
+``hexo-eval`` exits 1 when a closed-loop run was not under control (it safe-stopped: reported
+instead of its table rows, offline.evaluate).
 Progress goes to stderr, results to stdout (``--json`` for machine-readable output).
 """
 from __future__ import annotations
@@ -15,6 +17,7 @@ import sys
 from .importer import DEFAULT_CACHE
 
 EXIT_INPUT_ERROR = 2
+EXIT_NOT_UNDER_CONTROL = 1     # hexo-eval: a run safe-stopped (reported instead of its table rows)
 
 
 def _errors():
@@ -154,6 +157,11 @@ def eval_main(argv=None) -> int:
             results.append(evaluate_bag(model, b, cfg, a.seed, not a.no_baseline))
             show(i + 1, len(a.bags), pathlib.Path(b).name)
         print(to_json(results) if a.json else format_report(results))
+        refused = [r["bag"] for r in results if r.get("refused")]
+        if refused:
+            sys.stderr.write(f"hexo-eval: {len(refused)} run(s) not under control, no result from them: "
+                             f"{', '.join(refused)}\n")
+            return EXIT_NOT_UNDER_CONTROL
         return 0
     return _run(run, args)
 

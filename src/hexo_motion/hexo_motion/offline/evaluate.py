@@ -35,6 +35,15 @@ Definitions (printed with every report):
   quarter of the smallest after-adaptation RMSE of the paper's Table 3). The MAD ignores a rise
   at the very end (a real divergence still leaves the band and reads "-").
 * update time = median computation time of one update (ms).
+
+Runs not walked under control (issue 8): a bag recorded while the graph commanded the drives
+(it has /hexo/reference or a /hexo/status that shows the drives enabled) is accounted first
+(demo.control: safe stops, operator resets, interlock trips, held and envelope-limited samples).
+A run with a safe stop is refused as a whole ("this run safe-stopped (N times: ...)", no table
+row), and in the other runs every cycle that overlaps a held reference sample, a safe stop or the
+time before the drives were enabled is refused like any unusable cycle (its reason is listed).
+A plain recording (no reference, drives never enabled: the zero-force walks the model is learnt
+from, imported real walks) is evaluated as it is.
 """
 from __future__ import annotations
 
@@ -122,9 +131,43 @@ def _short(joint: str) -> str:
     return joint.split("_", 1)[1] if "_" in joint else joint
 
 
-def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True) -> dict:
-    """Evaluate a BagWalk (see evaluate_bag)."""
+def _uncontrolled(control: dict | None, t0: float, t1: float) -> str:
+    """Why the span [t0, t1) was not walked under control ('' = it was), from a control summary."""
+    if not control or not control.get("closed_loop"):
+        return ""
+    for lo, hi, label in control["_intervals"]:
+        if lo < t1 and hi > t0:
+            return f"not walked under control: {label}"
+    held = control.get("_held_t")
+    if held is not None and len(held):
+        n = int(np.searchsorted(held, t1, "left") - np.searchsorted(held, t0, "left"))
+        if n:
+            return f"not walked under control: reference held ({n} samples)"
+    return ""
+
+
+def _base(walk, seed, config, control) -> dict:
+    out = {"bag": walk.name, "subject": walk.subject, "custom_data": walk.custom_data, "seed": seed,
+           "config": {"num_steps": config.num_steps, "iterations_per_cycle": config.iterations_per_cycle,
+                      "exploration_scale": config.exploration_scale, "target_memory": config.target_memory,
+                      "num_rollouts": config.pibb.num_rollouts},
+           "definitions": DEFINITIONS}
+    if control is not None:
+        from ..demo.control import public
+        out["control"] = public(control)
+    return out
+
+
+def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True,
+                  control: dict | None = None) -> dict:
+    """Evaluate a BagWalk (see evaluate_bag). ``control``: the run's demo.control summary (None =
+    not known: evaluated as a recording)."""
     config = config or AdapterConfig()
+    if control is not None:
+        from ..demo.control import refusal
+        why = refusal(control, "run") if control.get("closed_loop") else None
+        if why:
+            return _base(walk, seed, config, control) | {"refused": why, "event_source": None, "legs": {}}
     spans, source = detect_cycles(walk)
     cycles = leg_cycles(walk, spans, config)
     adapters = node_adapters(model, config, seed)
@@ -135,6 +178,10 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
         for c in cycles.get(leg, []):
             if not c.usable:
                 rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": c.reason})
+                continue
+            why = _uncontrolled(control, c.span.t_start, c.span.t_end)
+            if why:
+                rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": why})
                 continue
             try:
                 res = adapter.update_on_cycle(c.times, c.q, c.span.t_start, c.span.t_end, cycle_index=c.span.index)
@@ -158,20 +205,21 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
                     "update_time_ms": float(np.median([row[method]["update_time"] for row in rows]) * 1e3)}
                 for k, j in enumerate(adapter.joint_names)}
         legs_out[leg] = {"joints": adapter.joint_names, "cycles": rows, "rejected": rejected, "summary": summary}
-    return {"bag": walk.name, "subject": walk.subject, "custom_data": walk.custom_data, "event_source": source,
-            "seed": seed, "config": {"num_steps": config.num_steps, "iterations_per_cycle": config.iterations_per_cycle,
-                                     "exploration_scale": config.exploration_scale,
-                                     "target_memory": config.target_memory,
-                                     "num_rollouts": config.pibb.num_rollouts},
-            "definitions": DEFINITIONS, "legs": legs_out}
+    return _base(walk, seed, config, control) | {"event_source": source, "legs": legs_out}
 
 
-def evaluate_bag(model, bag_path, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True) -> dict:
+def evaluate_bag(model, bag_path, config: AdapterConfig | None = None, seed: int = 0, baseline: bool = True,
+                 limits=None) -> dict:
     """Replay one bag through the gait-phase core + LegAdapter (and the DMP-PI^2 baseline).
 
     Returns a JSON-serialisable dict: per leg the per-cycle R before/after of both methods, the
-    refused cycles with reasons, and per joint the Table-3 summary (module docstring)."""
-    return evaluate_walk(model, read_walk(bag_path, model.joint_names), config, seed, baseline)
+    refused cycles with reasons, and per joint the Table-3 summary (module docstring); ``control``
+    the run's command-path accounting and, for a run with a safe stop, ``refused`` (no legs)."""
+    from ..demo import control as ctl
+
+    walk = read_walk(bag_path, model.joint_names)
+    summary = ctl.summarize(ctl.read_control(bag_path), limits if limits is not None else ctl.load_limits())
+    return evaluate_walk(model, walk, config, seed, baseline, control=summary)
 
 
 # ----------------------------------------------------------------------------- formatting
@@ -207,13 +255,35 @@ def table_row(label: str, leg: str, result_leg: dict, count: int | None = None) 
             f"{_pair(p, 'convergence_cycle', '')} | {ms(d):.2f}/{ms(p):.2f} |")
 
 
+def control_line(res: dict) -> str | None:
+    """One line of a run's command-path accounting (None for a plain recording)."""
+    c = res.get("control")
+    if not c or not c.get("closed_loop"):
+        return None
+    reasons = ", ".join(f"{r} x{n}" for r, n in c["safe_stop_reasons"].items())
+    return (f"- {res['bag']}: closed-loop run; safe stops {c['safe_stops']}" + (f" ({reasons})" if reasons else "")
+            + f", interlock trips {c['interlock_trips']}, operator resets {c['operator_resets']}, held reference "
+            f"samples {c['held']} of {c['references']}, envelope-limited samples generator {c['generator_limited']} / "
+            f"bridge {c['bridge_limited']}, envelope violations {c['violations']}")
+
+
 def format_report(results: list, legs=("L", "R")) -> str:
-    """Markdown Table-3-like report (hip/knee per cell) of evaluate_bag results, with definitions."""
+    """Markdown Table-3-like report (hip/knee per cell) of evaluate_bag results, with definitions.
+
+    A run that was not under control (a safe stop) gets "this run safe-stopped (...)" instead of
+    its rows; no table at all when no run was under control."""
     lines = [TABLE_HEADER, "|" + "---|" * (TABLE_HEADER.count("|") - 1)]
     for res in results:
         for leg in legs:
             if leg in res["legs"]:
                 lines.append(table_row(res["bag"], leg, res["legs"][leg]))
+    if len(lines) == 2:
+        lines = ["(no run walked under control: no table)"]
+    refused = [f"- {res['bag']}: {res['refused']}: no result from it" for res in results if res.get("refused")]
+    accounted = [x for x in (control_line(res) for res in results) if x]
+    if refused or accounted:
+        lines += ["", "Command path of the closed-loop runs (only cycles walked under control are scored):",
+                  *refused, *accounted]
     lines.append("")
     lines.append("RMSE in rad, hip/knee. Definitions:")
     for k, v in DEFINITIONS.items():

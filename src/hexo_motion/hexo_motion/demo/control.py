@@ -1,0 +1,324 @@
+"""What a run walked under control: safe stops, resets, held and limited samples, commanded rates.
+
+Issue 8 item 6: a report never counts what was not walked under control. This module reads, from
+a bag (or from messages a live listener collected), what the command path did, and turns it into
+one summary per stage (demo), per run (hexo-eval, hexo-bench graph):
+
+* /hexo/status (hexo_msgs/ExoStatus): the drives are OFF while the bridge commands a safe stop
+  (``safe_stop_active``, reason ``safe_stop_reason``) or the ARM is not in a run mode (INIT,
+  SAFE_STOP, FAULT). Safe stops, operator resets and interlock trips are the transitions of that
+  state (core.tracking_metrics.drive_episodes: the start-up stop before the first operator reset
+  and the stop at the end of the run are not trips, but the time before the reset is not under
+  control either).
+* /hexo/reference (hexo_msgs/JointReference): samples with status HOLD (the generator held) and
+  LIMITED (its envelope changed the reference); the cycles that contain a held sample are not
+  scored.
+* /hexo/command_sent (hexo_msgs/JointCommand): what the bridge put on the bus; ticks where its own
+  envelope limited a joint.
+* Both position streams are checked against the joint limits (core.tracking_metrics.
+  commanded_motion): worst |dq|/dt and |d2q|/dt^2 per joint next to the limits, and the number of
+  violations (must be 0).
+* /diagnostics: the last counters of the bridge's and the generator's statuses, as published.
+
+The numbers are computed from the recorded positions only, independently of the nodes' own
+counters. Every time is a header stamp (simulated time in the demo).
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.tracking_metrics import (INTERLOCK_REASONS, commanded_motion, cycle_exclusions, drive_episodes,
+                                     stops_text, violations_total)
+
+STATUS = "/hexo/status"
+REFERENCE = "/hexo/reference"
+COMMAND = "/hexo/command_sent"
+DIAGNOSTICS = "/diagnostics"
+JOINT_STATES = "/hexo/joint_states"
+TOPICS = (STATUS, REFERENCE, COMMAND, DIAGNOSTICS)
+
+# ExoStatus.mode values in which the ARM does not drive the joints (DBC value table of EXO_STATUS.mode).
+ARM_OFF_MODES = {0: "INIT", 3: "SAFE_STOP", 4: "FAULT"}
+REF_HOLD, REF_LIMITED = 1, 2                      # JointReference.HOLD / LIMITED
+DIAGNOSTIC_PREFIXES = ("hexo_can_bridge", "hexo_motion: promp_generator")
+
+
+def _sec(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _stamp_or(stamp, log_time_ns: int) -> float:
+    s = _sec(stamp)
+    return s if s > 0 else log_time_ns * 1e-9
+
+
+@dataclass
+class ControlRecord:
+    """The command path of one run as arrays (see the module docstring)."""
+
+    status_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    status_off: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    status_reason: list = field(default_factory=list)
+    arm_command_timeouts: int = 0
+    ref_joints: tuple = ()
+    ref_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ref_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    ref_status: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    ref_seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    cmd_joints: tuple = ()
+    cmd_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cmd_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    cmd_limited: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    cmd_seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    walk_end: float = math.inf
+    diagnostics: dict = field(default_factory=dict)
+    topics: frozenset = frozenset()
+
+    @property
+    def held_t(self) -> np.ndarray:
+        return self.ref_t[self.ref_status == REF_HOLD]
+
+
+def _positions(names_order: list, names, values) -> list:
+    by = dict(zip(list(names), list(values)))
+    return [float(by.get(j, math.nan)) for j in names_order]
+
+
+def status_state(msg) -> tuple[bool, str]:
+    """(drives off, reason) of one ExoStatus."""
+    if msg.safe_stop_active:
+        return True, msg.safe_stop_reason or "UNKNOWN"
+    if int(msg.mode) in ARM_OFF_MODES:
+        name = msg.mode_name or ARM_OFF_MODES[int(msg.mode)]
+        return True, f"ARM_{name}" + (f" ({msg.fault_name})" if msg.fault_name else "")
+    return False, ""
+
+
+def record_from_messages(status=(), references=(), commands=(), diagnostics=(), walk_end: float = math.inf,
+                         topics=()) -> ControlRecord:
+    """A ControlRecord from (log_time_ns, sequence, msg) triples of each topic (a live listener may
+    pass sequence 0: rates then assume no message was missed)."""
+    rec = ControlRecord(walk_end=float(walk_end), topics=frozenset(topics))
+    st = [(_stamp_or(m.header.stamp, lt), *status_state(m), int(m.command_timeouts)) for lt, _s, m in status]
+    if st:
+        rec.status_t = np.array([x[0] for x in st])
+        rec.status_off = np.array([x[1] for x in st], bool)
+        rec.status_reason = [x[2] for x in st]
+        timeouts = [x[3] for x in st]
+        rec.arm_command_timeouts = int(max(timeouts) - min(timeouts))
+    if references:
+        rec.ref_joints = tuple(references[0][2].joint_names)
+        names = list(rec.ref_joints)
+        rec.ref_t = np.array([_stamp_or(m.header.stamp, lt) for lt, _s, m in references])
+        rec.ref_q = np.array([_positions(names, m.joint_names, m.position) for _lt, _s, m in references])
+        rec.ref_status = np.array([int(m.status) for _lt, _s, m in references])
+        rec.ref_seq = np.array([int(s) for _lt, s, _m in references], np.int64)
+    if commands:
+        rec.cmd_joints = tuple(commands[0][2].joint_names)
+        names = list(rec.cmd_joints)
+        rec.cmd_t = np.array([_stamp_or(m.header.stamp, lt) for lt, _s, m in commands])
+        rec.cmd_q = np.array([_positions(names, m.joint_names, m.position) for _lt, _s, m in commands])
+        rec.cmd_limited = np.array([_positions(names, m.joint_names, [float(x) for x in m.envelope_limited])
+                                    if len(m.envelope_limited) == len(m.joint_names) else [0.0] * len(names)
+                                    for _lt, _s, m in commands]) > 0.5
+        rec.cmd_seq = np.array([int(s) for _lt, s, _m in commands], np.int64)
+    for msg in diagnostics:
+        for s in msg.status:
+            if s.name.startswith(DIAGNOSTIC_PREFIXES):
+                rec.diagnostics[s.name] = {kv.key: kv.value for kv in s.values}
+    return rec
+
+
+def read_control(bag) -> ControlRecord:
+    """The ControlRecord of a bag folder (topics it lacks stay empty; see ``topics``)."""
+    from ..bag.reader import BagReader
+
+    reader = BagReader(pathlib.Path(bag))
+    recorded = frozenset(reader.topics())
+    lists = {STATUS: [], REFERENCE: [], COMMAND: [], DIAGNOSTICS: []}
+    last_js = None
+    for m in reader.messages([*TOPICS, JOINT_STATES]):
+        if m.topic == JOINT_STATES:
+            last_js = m
+            continue
+        msg = reader.deserialize(m)
+        if msg is None:
+            continue
+        lists[m.topic].append(msg if m.topic == DIAGNOSTICS else (m.log_time, m.sequence, msg))
+    walk_end = math.inf
+    if last_js is not None:
+        js = reader.deserialize(last_js)
+        walk_end = _stamp_or(js.header.stamp, last_js.log_time) if js is not None else last_js.log_time * 1e-9
+    return record_from_messages(lists[STATUS], lists[REFERENCE], lists[COMMAND], lists[DIAGNOSTICS], walk_end,
+                                recorded)
+
+
+def limits_file() -> pathlib.Path:
+    """The installed hexo_motion params file (the nodes' default envelope), else the source tree's
+    config/hexo_motion.yaml."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(pathlib.Path(get_package_share_directory("hexo_motion")) / "config" / "hexo_motion.yaml")
+    except Exception:  # noqa: BLE001  (not installed: the source tree's file)
+        pass
+    candidates.append(pathlib.Path(__file__).resolve().parents[4] / "config" / "hexo_motion.yaml")
+    return next((p for p in candidates if p.is_file()), candidates[-1])
+
+
+def load_limits(path=None):
+    """JointLimits of the params file `path` (default: limits_file())."""
+    from hexo_common.joint_limits import JointLimits
+
+    return JointLimits.from_params_file(path if path is not None else limits_file())
+
+
+def _motion(t, q, seq, joints, limits) -> dict:
+    if not len(joints):
+        return {"samples": 0, "joints": []}
+    arr = {}
+    missing = [j for j in joints if j not in limits]
+    for f in ("position_min", "position_max", "velocity_max", "acceleration_max"):
+        arr[f] = np.array([getattr(limits[j], f) if j in limits else
+                           (-math.inf if f == "position_min" else math.inf) for j in joints])
+    res = commanded_motion(t, q, arr["position_min"], arr["position_max"], arr["velocity_max"],
+                           arr["acceleration_max"], sequence=seq)
+    res["joints"] = list(joints)
+    if missing:
+        res["joints_without_limits"] = missing
+    return res
+
+
+def summarize(rec: ControlRecord, limits, strikes=None) -> dict:
+    """The per-stage accounting (JSON-ready except keys starting with '_').
+
+    ``strikes``: heel-strike times of the scored leg; then ``cycles`` says per cycle why it is not
+    scored ('' = scored)."""
+    ep = drive_episodes(rec.status_t, rec.status_off, rec.status_reason, rec.walk_end)
+    held = int((rec.ref_status == REF_HOLD).sum())
+    refs = int(rec.ref_t.size)
+    out = {
+        "status_recorded": bool(rec.status_t.size),
+        "closed_loop": bool(refs or ep["enabled_at"] is not None),
+        "drives_enabled_at": ep["enabled_at"],
+        "operator_resets": ep["resets"],
+        "safe_stops": len(ep["stops"]),
+        "safe_stop_reasons": dict(Counter(s["reason"] for s in ep["stops"])),
+        "safe_stop_times": [s["t"] for s in ep["stops"]],
+        "interlock_trips": sum(1 for s in ep["stops"] if s["reason"] in INTERLOCK_REASONS),
+        "stops_after_walk": [s["reason"] for s in ep["after_walk"]],
+        "status_gaps": ep["status_gaps"],
+        "arm_command_timeouts": rec.arm_command_timeouts,
+        "references": refs,
+        "held": held,
+        "held_fraction": held / refs if refs else 0.0,
+        "generator_limited": int((rec.ref_status == REF_LIMITED).sum()),
+        "commands": int(rec.cmd_t.size),
+        "bridge_limited": int(rec.cmd_limited.any(axis=1).sum()) if rec.cmd_limited.size else 0,
+        "motion": {"reference": _motion(rec.ref_t, rec.ref_q, rec.ref_seq, rec.ref_joints, limits),
+                   "command_sent": _motion(rec.cmd_t, rec.cmd_q, rec.cmd_seq, rec.cmd_joints, limits)},
+        "diagnostics": rec.diagnostics,
+        "recorded": sorted(t for t in rec.topics if t in TOPICS),
+        "_intervals": ep["intervals"],
+        "_stops": ep["stops"],
+        "_held_t": rec.held_t,
+    }
+    out["violations"] = sum(violations_total(m) for m in out["motion"].values() if m.get("samples"))
+    if strikes is not None:
+        out["cycles"] = cycle_exclusions(strikes, ep["intervals"], rec.held_t)
+    return out
+
+
+def public(summary: dict) -> dict:
+    """The summary without its private (non-JSON) entries."""
+    return {k: v for k, v in summary.items() if not k.startswith("_")}
+
+
+def safe_stopped(summary: dict) -> bool:
+    return summary["safe_stops"] > 0
+
+
+def refusal(summary: dict, what: str = "stage") -> str | None:
+    """Why no score may be printed for this run, or None: 'this stage safe-stopped (N times: ...)'."""
+    if summary["safe_stops"]:
+        return stops_text(summary["_stops"] if "_stops" in summary else
+                          [{"reason": r} for r, n in summary["safe_stop_reasons"].items() for _ in range(n)], what)
+    if summary["closed_loop"] and summary["drives_enabled_at"] is None:
+        return (f"this {what} never had its drives enabled (no operator reset"
+                + ("" if summary["status_recorded"] else "; no /hexo/status recorded") + ")")
+    return None
+
+
+def excluded_text(cycles: list[str]) -> str:
+    """'14 of 17 (excluded: 2 before the drives were enabled, 1 reference held)'."""
+    reasons = Counter("reference held" if c.startswith("reference held") else c for c in cycles if c)
+    scored = sum(1 for c in cycles if not c)
+    text = f"{scored} of {len(cycles)}"
+    if reasons:
+        text += " (excluded: " + ", ".join(f"{n} {r}" for r, n in reasons.most_common()) + ")"
+    return text
+
+
+def _f(x, digits: int) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def motion_rows(summary: dict) -> list[str]:
+    """Markdown rows: per stream, per joint the worst |dq|/dt and |d2q|/dt^2 next to the limit."""
+    rows = []
+    for stream, topic in (("reference", REFERENCE), ("command_sent", COMMAND)):
+        m = summary["motion"][stream]
+        if not m.get("samples"):
+            rows.append(f"| {topic} | 0 samples | | | |")
+            continue
+        vel = ", ".join(f"{j} {_f(v, 2)}/{_f(lim, 1)}" for j, v, lim in
+                        zip(m["joints"], m["max_velocity"], m["velocity_max"]))
+        acc = ", ".join(f"{j} {_f(a, 0)}/{_f(lim, 0)}" for j, a, lim in
+                        zip(m["joints"], m["max_acceleration"], m["acceleration_max"]))
+        v = violations_total(m)
+        detail = (f"{v} (velocity {sum(m['velocity_violations'])}, acceleration {sum(m['acceleration_violations'])}, "
+                  f"position {sum(m['position_violations'])})") if v else "0"
+        extra = []
+        if m["missed"]:
+            extra.append(f"{m['missed']} not recorded")
+        if m["pauses"]:
+            extra.append(f"{m['pauses']} pauses")
+        rows.append(f"| {topic} | {m['samples']} samples, T {_f(m['period'] * 1e3, 2)} ms"
+                    + (f" ({', '.join(extra)})" if extra else "") + f" | {vel} | {acc} | {detail} |")
+    return rows
+
+
+def format_stage(name: str, summary: dict) -> str:
+    """The per-stage block of the demo report (markdown)."""
+    s = summary
+    lines = [f"### {name}", ""]
+    why = refusal(s)
+    if not s["closed_loop"]:
+        lines.append("- zero-force recording: no reference commanded, drives never enabled by the graph"
+                     + ("" if s["status_recorded"] else " (no /hexo/status recorded)"))
+    elif why:
+        lines.append(f"- **{why}**: no result from this stage")
+    else:
+        lines.append(f"- under control: drives enabled at {_f(s['drives_enabled_at'], 2)} s, 0 safe stops")
+    if s["closed_loop"]:
+        lines.append(f"- operator resets {s['operator_resets']}; safe stops {s['safe_stops']}"
+                     + (f" ({', '.join(f'{r} x{n}' for r, n in s['safe_stop_reasons'].items())}, first at "
+                        f"{_f(s['safe_stop_times'][0], 2)} s)" if s["safe_stops"] else "")
+                     + f"; interlock trips {s['interlock_trips']}; ARM reference timeouts {s['arm_command_timeouts']}"
+                     + (f"; status gaps {s['status_gaps']}" if s["status_gaps"] else "")
+                     + (f"; at the end: {', '.join(sorted(set(s['stops_after_walk'])))}" if s["stops_after_walk"] else ""))
+        lines.append(f"- held reference samples {s['held']} of {s['references']} ({100 * s['held_fraction']:.1f} %); "
+                     f"envelope-limited samples: generator {s['generator_limited']} of {s['references']}, "
+                     f"bridge {s['bridge_limited']} of {s['commands']} ticks")
+    if "cycles" in s:
+        lines.append(f"- cycles scored: {excluded_text(s['cycles'])}")
+    if s["closed_loop"]:
+        lines += ["", "| commanded position | samples | worst abs(dq)/dt / limit (rad/s) | "
+                      "worst abs(d2q)/dt^2 / limit (rad/s^2) | violations |", "|---|---|---|---|---|"]
+        lines += motion_rows(s)
+    return "\n".join(lines)
