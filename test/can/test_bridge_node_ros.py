@@ -1,4 +1,7 @@
-"""The can_bridge node over DDS (in-process, so it can share python-can's virtual bus with the test)."""
+"""The can_bridge node over DDS (in-process, so it can share python-can's virtual bus with the test):
+topics, diagnostics, the signed operator reset, signed references -> command frames and
+/hexo/command_sent, and references that are unsigned, forged or replayed never moving anything."""
+import copy
 import threading
 import time
 
@@ -15,11 +18,15 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from hexo_can_bridge.bridge_node import CanBridgeNode  # noqa: E402
+from hexo_common.ros_signing import sign_message  # noqa: E402
+from hexo_common.signing import LINK_GENERATOR, LINK_OPERATOR, Signer, create_key_file, load_key  # noqa: E402
+from hexo_msgs.srv import OperatorReset  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 JOINTS = {"left_hip": (0.42, -1.1, 5.0), "left_knee": (1.2, 2.0, -7.5),
           "right_hip": (-0.3, 0.4, 1.25), "right_knee": (0.1, -0.2, 0.0)}
+DIAG_CMD = "hexo_can_bridge: commands"
 
 
 def _wait(pred, timeout=5.0):
@@ -32,12 +39,21 @@ def _wait(pred, timeout=5.0):
 
 
 @pytest.fixture
-def ros(channel, proto):
+def key_file(tmp_path):
+    path = tmp_path / "command.key"
+    create_key_file(str(path))
+    return str(path)
+
+
+@pytest.fixture
+def ros(channel, proto, key_file):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     bridge = CanBridgeNode(context=ctx, parameter_overrides=[
         Parameter("interface", value="virtual"), Parameter("channel", value=channel),
-        Parameter("watchdog_timeout", value=0.1)])
+        Parameter("watchdog_timeout", value=0.1), Parameter("key_file", value=key_file),
+        # a loaded test machine: the interlocks themselves are unit-tested (test_command_path.py)
+        Parameter("sensor_timeout", value=0.2), Parameter("reference_max_age", value=0.5)])
     probe = rclpy.create_node("can_bridge_probe", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(bridge)
@@ -53,14 +69,25 @@ def ros(channel, proto):
     th.join(timeout=2)
 
 
+def test_refuses_to_start_without_a_key(channel, tmp_path):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        from hexo_common.signing import SigningKeyError
+        with pytest.raises(SigningKeyError, match="no command key"):
+            CanBridgeNode(context=ctx, parameter_overrides=[
+                Parameter("interface", value="virtual"), Parameter("channel", value=channel),
+                Parameter("key_file", value=str(tmp_path / "absent.key"))])
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 def test_joint_state_and_diagnostics_on_topics_and_reference_to_command_frames(ros, peer, proto):
     bridge, probe = ros
     states, diags = [], []
     probe.create_subscription(JointState, "/hexo/joint_states", states.append, qos_profile_sensor_data)
     probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
-    ref_pub = probe.create_publisher(hexo_msgs.JointReference, "/hexo/reference", 10)
-    assert _wait(lambda: bridge.count_subscribers("/hexo/joint_states") >= 1 and
-                 bridge.count_publishers("/hexo/reference") >= 1)
+    assert _wait(lambda: bridge.count_subscribers("/hexo/joint_states") >= 1)
 
     def send_cycle():
         for name, (p, v, e) in JOINTS.items():
@@ -75,13 +102,13 @@ def test_joint_state_and_diagnostics_on_topics_and_reference_to_command_frames(r
         assert js.velocity[i] == pytest.approx(v, abs=0.5e-3)
         assert js.effort[i] == pytest.approx(e, abs=0.5e-2)
     assert _wait(lambda: any(s.name == "hexo_can_bridge: bus" for d in diags for s in d.status))
-    # the joint frames stopped: diagnostics report them stale (published on the change)
+
     def stale_reported():
         return any(s.name == "hexo_can_bridge: frame JOINT_ENC_LH" and s.level == b"\x03" and s.message == "stale"
                    for d in diags for s in d.status)
     assert _wait(stale_reported)
 
-    # status frame -> ExoStatus (reliable, transient local)
+    # status frame -> ExoStatus (reliable, transient local), with the bridge's safe stop
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     statuses = []
     probe.create_subscription(hexo_msgs.ExoStatus, "/hexo/status", statuses.append,
@@ -95,23 +122,165 @@ def test_joint_state_and_diagnostics_on_topics_and_reference_to_command_frames(r
     st = statuses[-1]
     assert st.mode == hexo_msgs.ExoStatus.MODE_ASSIST and st.mode_name == "ASSIST"
     assert list(st.joint_fault) == [False, True, False, False] and st.battery_voltage == pytest.approx(48.25)
+    assert st.safe_stop_active and st.safe_stop_reason == "STARTUP"
 
-    # reference -> command frames on the bus
-    ref = hexo_msgs.JointReference(joint_names=list(JOINTS), position=[0.1, 0.2, 0.3, 0.4],
-                                   velocity=[0.0] * 4, position_sigma=[], status=0)
-    ref_pub.publish(ref)
-    got = {}
 
-    def read():
-        m = peer.recv(0.01)
-        if m is not None and proto.spec_by_id(m.arbitration_id):
-            got[proto.spec_by_id(m.arbitration_id).name] = proto.decode_message(m)
-        return "HLC_CMD_RK" in got and "HLC_CMD_LH" in got
+class Drive:
+    """The exoskeleton side: sensor frames every 2 ms at the last commanded position (a drive
+    that follows), and a record of every command frame it receives."""
 
-    assert _wait(read)
-    assert got["HLC_CMD_LH"].values["ref_position"] == pytest.approx(0.1)
-    assert got["HLC_CMD_RK"].values["ref_position"] == pytest.approx(0.4)
-    # references stop -> safe stop on the bus
-    assert _wait(lambda: read() and "HLC_SAFE_STOP" in got, timeout=3.0)
-    reason = got["HLC_SAFE_STOP"].values["reason"]
-    assert proto.choice_name("HLC_SAFE_STOP", "reason", reason) == "REFERENCE_TIMEOUT"
+    def __init__(self, proto, peer):
+        self.proto, self.peer = proto, peer
+        self.sensor_proto = type(proto).load()
+        self.q = {n: v[0] for n, v in JOINTS.items()}
+        self.commands = []  # (name, position, velocity)
+        self.safe_stops = []
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.running:
+            for name in JOINTS:
+                for fid, data in self.sensor_proto.encode_joint_sensors(name, self.q[name], 0.0, 0.0):
+                    self.peer.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            while (m := self.peer.recv(0.0)) is not None:
+                c = self.proto.decode_command(m.arbitration_id, m.data)
+                if c is not None:
+                    self.commands.append((c[0], c[1], c[2]))
+                    self.q[c[0]] = c[1]
+                elif m.arbitration_id == self.proto.frame_id("HLC_SAFE_STOP"):
+                    self.safe_stops.append(self.proto.choice_name("HLC_SAFE_STOP", "reason",
+                                                                  self.proto.decode_message(m).values["reason"]))
+            time.sleep(0.002)
+
+    def stop(self):
+        self.running = False
+        self.thread.join(timeout=2)
+
+
+class Publisher:
+    """/hexo/reference at ~200 Hz from its own thread; what it sends is chosen by `mode`."""
+
+    def __init__(self, node, signer, bridge):
+        self.pub = node.create_publisher(hexo_msgs.JointReference, "/hexo/reference", 10)
+        self.signer, self.bridge = signer, bridge
+        self.mode = None
+        self.position = [v[0] for v in JOINTS.values()]
+        self.replay = None
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def message(self, position):
+        msg = hexo_msgs.JointReference(joint_names=list(JOINTS), position=list(position), velocity=[0.0] * 4,
+                                       position_sigma=[], status=0)
+        msg.header.stamp = self.bridge.get_clock().now().to_msg()
+        return msg
+
+    def _run(self):
+        while self.running:
+            mode = self.mode
+            if mode == "signed":
+                self.pub.publish(sign_message(self.signer, self.message(self.position)))
+            elif mode == "signed+forged":  # a genuine stream and a forger sending far positions
+                self.pub.publish(sign_message(self.signer, self.message(self.position)))
+                forged = sign_message(self.signer, self.message(self.position))
+                forged.position = [1.1, 1.5, 1.1, 1.5]
+                self.pub.publish(forged)
+            elif mode == "unsigned":
+                self.pub.publish(self.message([1.1, 1.5, 1.1, 1.5]))
+            elif mode == "replayed":  # one genuine message again and again, with a fresh header stamp
+                if self.replay is None:
+                    self.replay = sign_message(self.signer, self.message([1.1, 1.5, 1.1, 1.5]))
+                self.pub.publish(self.replay)
+            time.sleep(0.005)
+
+    def stop(self):
+        self.running = False
+        self.thread.join(timeout=2)
+
+
+def _reset(probe, key_file, tamper=None, replay_of=None):
+    client = probe.create_client(OperatorReset, "/can_bridge/operator_reset")
+    assert client.wait_for_service(timeout_sec=5.0)
+    if replay_of is not None:
+        req = replay_of
+    else:
+        req = OperatorReset.Request(reason="test operator")
+        if key_file is not None:
+            sign_message(Signer(load_key(key_file), LINK_OPERATOR), req)
+        if tamper is not None:
+            tamper(req)
+    fut = client.call_async(req)
+    assert _wait(fut.done, 5.0)
+    return req, fut.result()
+
+
+def _cmd_diag(diags):
+    for d in reversed(diags):
+        for s in d.status:
+            if s.name == DIAG_CMD:
+                return {kv.key: kv.value for kv in s.values}
+    return {}
+
+
+def test_signed_reset_signed_references_and_what_never_moves_a_joint(ros, peer, proto, key_file):
+    bridge, probe = ros
+    diags, sent = [], []
+    probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 50)
+    probe.create_subscription(hexo_msgs.JointCommand, "/hexo/command_sent", sent.append, 100)
+    drive = Drive(proto, peer)
+    pub = Publisher(probe, Signer(load_key(key_file), LINK_GENERATOR), bridge)
+    try:
+        assert _wait(lambda: bridge.count_publishers("/hexo/reference") >= 1)
+        # 1. only unsigned / replayed references: nothing valid arrives, a signed reset is refused
+        for mode in ("unsigned", "replayed"):
+            pub.mode = mode
+            time.sleep(0.3)
+            _, res = _reset(probe, key_file)
+            assert not res.success and "REFERENCE_TIMEOUT" in res.message, res.message
+        assert drive.commands == [] and set(drive.safe_stops) == {"STARTUP"}
+        # 2. signed references: resets that are unsigned, forged, replayed are refused; a signed one works
+        pub.mode = "signed"
+        assert _wait(lambda: bridge.core.watchdog.valid_count > 20)
+        _, res = _reset(probe, None)
+        assert not res.success and "unsigned" in res.message
+        _, res = _reset(probe, key_file, tamper=lambda r: setattr(r, "reason", "someone else"))
+        assert not res.success and "forged" in res.message
+        req, res = _reset(probe, key_file)
+        assert res.success, res.message
+        _, res2 = _reset(probe, key_file, replay_of=copy.deepcopy(req))
+        assert not res2.success and "replayed" in res2.message
+        assert _wait(lambda: len(drive.commands) >= 40 and len(sent) >= 10)
+        last = {}
+        for name, p, v in drive.commands:
+            last[name] = p
+        for name, (p, _, _) in JOINTS.items():
+            assert last[name] == pytest.approx(p, abs=1e-4)  # started at (and stays at) the measured position
+        c = sent[-1]
+        assert list(c.joint_names) == list(JOINTS) and len(c.position) == 4 and c.mode == 0
+        # 3. a forger next to the genuine stream: the commands never head for the forged positions
+        n0 = len(drive.commands)
+        pub.mode = "signed+forged"
+        time.sleep(0.5)
+        moved = [abs(p - JOINTS[n][0]) for n, p, _ in drive.commands[n0:]]
+        assert len(moved) > 20 and max(moved) <= 1e-4
+        # 4. forged only: safe stop, and it stays stopped when genuine references return
+        pub.mode = "unsigned"
+        assert _wait(lambda: bridge.core.watchdog.state == "SAFE_STOP", 3.0)
+        assert bridge.core.watchdog.safe_stop_reason == "REFERENCE_TIMEOUT"
+        pub.mode = "signed"
+        time.sleep(0.3)
+        n1 = len(drive.commands)
+        time.sleep(0.3)
+        assert len(drive.commands) == n1 and bridge.core.watchdog.state == "SAFE_STOP"
+        assert _wait(lambda: int(_cmd_diag(diags).get("unauthenticated_unsigned", 0)) > 0
+                     and int(_cmd_diag(diags).get("unauthenticated_forged", 0)) > 0
+                     and int(_cmd_diag(diags).get("unauthenticated_replayed", 0)) > 0, 5.0), _cmd_diag(diags)
+        d = _cmd_diag(diags)
+        assert int(d["resets_refused_unsigned"]) == 1 and int(d["resets_refused_forged"]) == 1
+        assert int(d["resets_refused_replayed"]) == 1 and int(d["trips_REFERENCE_TIMEOUT"]) == 1
+    finally:
+        pub.stop()
+        drive.stop()

@@ -171,7 +171,7 @@ def test_safe_stop_turns_the_motors_off_until_the_operator_resets():
     assert exo.state == MODES["ZERO_FORCE"] and np.all(out.torque != 0)
 
 
-def test_reference_timeout_is_a_counted_fault_with_no_torque():
+def test_reference_timeout_is_a_counted_fault_and_a_latched_safe_stop():
     exo = _exo(command_timeout_s=0.05)
     q = np.full(4, 0.2)
     for j in range(4):
@@ -179,12 +179,18 @@ def test_reference_timeout_is_a_counted_fault_with_no_torque():
     exo.step(0.2, q, np.zeros(4))
     out = exo.step(0.26, q, np.zeros(4))
     assert np.all(out.torque == 0) and out.fault.all() and exo.command_timeouts == 4
-    assert (FAULTS["COMMAND_TIMEOUT"], 0) in exo.active_faults(0.26)
+    assert (FAULTS["COMMAND_TIMEOUT"], 0) in exo.active_faults(0.26) and exo.state == MODES["SAFE_STOP"]
     exo.step(0.30, q, np.zeros(4))
     assert exo.command_timeouts == 4  # one timeout per outage, not per sample
-    exo.command(0, 0.4, 0.0, CMD_TRACK, 0.31)
+    for j in range(4):  # commands come back: the drives stay off (never resume on their own)
+        exo.command(j, 0.4, 0.0, CMD_TRACK, 0.31)
     out = exo.step(0.31, q, np.zeros(4))
-    assert out.torque[0] != 0 and not out.fault[0] and out.fault[1]
+    assert np.all(out.torque == 0) and not out.enabled.any() and out.fault.all()
+    exo.operator_reset()
+    for j in range(4):
+        exo.command(j, 0.4, 0.0, CMD_TRACK, 0.32)
+    out = exo.step(0.32, q, np.zeros(4))
+    assert np.all(out.torque != 0) and not out.fault.any() and exo.state == MODES["ZERO_FORCE"]
 
 
 def test_hold_mode_holds_the_position_where_it_started():

@@ -275,3 +275,51 @@ def test_simulator_core_runs_without_ros():
             "sys.exit(1 if 'rclpy' in sys.modules else 0)")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     assert subprocess.run([sys.executable, "-c", code], env=env, timeout=60).returncode == 0
+
+
+# ------------------------------------------------------------------ command sequence counter
+def _cmd(proto, name, pos, counter):
+    cmd = proto.joint(name).command
+    data = proto.encode(cmd.frame, {cmd.signal("position"): pos, cmd.signal("velocity"): 0.0,
+                                    cmd.signal("mode"): 0, proto.mapping.counter_signal: counter})
+    return can.Message(arbitration_id=proto.frame_id(cmd.frame), data=data, is_extended_id=False)
+
+
+def test_frozen_command_counter_is_rejected_then_the_timeout_latches_safe_stop():
+    proto = _proto()
+    sim = SimCore("train_1", seed=7, protocol=_proto(), noise_scale=0.0)
+    sim.run_for(0.15)
+    sim.receive_frame(_cmd(proto, "left_hip", 0.5, 10))
+    sim.run_for(0.005)
+    assert sim.truth.joints.reference[0] == pytest.approx(0.5)
+    for k in range(20):  # the sender's counter is frozen at 10: fresh values, never applied
+        sim.receive_frame(_cmd(proto, "left_hip", 0.6 + 0.01 * k, 10))
+        sim.run_for(0.005)
+        assert np.isnan(sim.truth.joints.reference[0]) or sim.truth.joints.reference[0] == pytest.approx(0.5)
+    assert sim.rx_counts["rejected_counter"] == 20 and sim.rx_counts["command"] == 1
+    assert (FAULTS["COMMAND_COUNTER"], 0) in sim.exo.active_faults(sim.t)
+    # only rejected frames: the command timeout stopped the drives, latched
+    assert sim.exo.state == MODES["SAFE_STOP"] and sim.exo.command_timeouts == 1
+    sim.receive_frame(_cmd(proto, "left_hip", 0.7, 11))
+    sim.run_for(0.005)
+    assert sim.exo.state == MODES["SAFE_STOP"] and sim.truth.joints.torque[0] == 0.0
+    sim.operator_reset()
+    sim.receive_frame(_cmd(proto, "left_hip", 0.7, 12))
+    sim.run_for(0.005)
+    assert sim.exo.state == MODES["ZERO_FORCE"] and sim.truth.joints.reference[0] == pytest.approx(0.7)
+
+
+def test_jumping_command_counter_is_rejected_small_losses_are_not():
+    proto = _proto()
+    sim = SimCore("train_1", seed=7, protocol=_proto(), noise_scale=0.0)
+    sim.run_for(0.15)
+    accepted = []
+    # 0 -> 1 ok, -> 4 ok (2 lost), -> 5 ok, -> 50 jump: rejected, -> 51 ok (judged against 50),
+    # -> 51 frozen: rejected, -> 255 -> 0 wraps ok; a second sender interleaving 100, 101 ...
+    for counter, ok in ((0, True), (1, True), (4, True), (5, True), (50, False), (51, True), (51, False),
+                        (255, False), (0, True), (100, False), (1, False), (101, False), (2, False)):
+        before = sim.rx_counts["command"]
+        sim.receive_frame(_cmd(proto, "right_knee", 0.3, counter))
+        accepted.append(sim.rx_counts["command"] > before)
+        assert accepted[-1] == ok, (counter, accepted)
+    assert sim.rx_counts["rejected_counter"] == sum(not ok for ok in accepted)

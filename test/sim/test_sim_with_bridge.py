@@ -1,6 +1,7 @@
 """The simulator against the real bridge core (hexo_can_bridge.core.BridgeCore), in process, on
 simulated time: every frame the sim sends is understood, joint states carry the truth, the
-bridge's references reach the sim's drives, and the bridge's watchdog stops the sim."""
+bridge's references reach the sim's drives (after the operator resets the bridge, then the ARM),
+and the bridge's watchdog stops the sim, which stays stopped."""
 import pathlib
 
 import can
@@ -35,7 +36,7 @@ class _Sink:
         self.statuses.append(s)
 
 
-def _loop(subject="train_1", seconds=1.0, reference=None, stop_refs_at=None):
+def _loop(subject="train_1", seconds=1.0, reference=None, stop_refs_at=None, reset_at=0.05):
     load = lambda: Protocol.load(CONFIG / "hexo.dbc", CONFIG / "can_mapping.yaml")
     sim = SimCore(subject, seed=1, protocol=load(), noise_scale=0.0)
     sink = _Sink()
@@ -46,15 +47,22 @@ def _loop(subject="train_1", seconds=1.0, reference=None, stop_refs_at=None):
         return True
 
     core = BridgeCore(load(), sink, send, clock=lambda: sim.t)
+    reset = None
     for _ in range(int(round(seconds / sim.dt))):
         for m in sim.step():
             core.handle(m, now=sim.t)
         truths[round(sim.t, 6)] = sim.truth
         if reference is not None and sim.tick % 5 == 0 and (stop_refs_at is None or sim.t < stop_refs_at):
             pos, vel = reference(sim)
-            assert core.on_reference(list(JOINTS), pos, vel, 0, now=sim.t)
-        if reference is not None:
+            assert core.on_reference(list(JOINTS), pos, vel, 0, now=sim.t, stamp=sim.t)
+        if reference is not None and sim.tick % 5 == 0:  # the command period (DBC: 5 ms)
+            if reset is None and sim.t >= reset_at:
+                reset = core.operator_reset(now=sim.t)  # the bridge first (it stops sending safe stop) ...
+                assert reset[0], reset
             core.tick(now=sim.t)
+            if reset is not None and reset[0] is True:
+                sim.operator_reset()  # ... then the ARM panel
+                reset = (None, reset[1])
     return sim, core, sink, truths
 
 
@@ -83,18 +91,20 @@ def test_bridge_references_reach_the_drives_and_its_watchdog_stops_the_sim():
 
     sim, core, sink, truths = _loop(seconds=1.0, reference=reference, stop_refs_at=0.6)
     k, d = sim.exo.params.stiffness, sim.exo.params.damping
-    assert sim.rx_counts["command"] > 300 and sim.rx_counts["rejected"] == 0
+    # 0.05 s (reset) .. 0.7 s (0.6 s + the 0.1 s reference timeout) at 200 Hz, 4 joints
+    assert 4 * 128 <= sim.rx_counts["command"] <= 4 * 131 and sim.rx_counts["rejected"] == 0
+    assert core.watchdog.envelope_limited_ticks < core.watchdog.command_ticks  # converged, then follows
     mid = [js for js in sink.joint_states if 0.3 < js.stamp < 0.55]
     assert len(mid) > 100
     for js in mid:
         tr = truths[round(js.stamp, 6)]
         ref, refv = tr.joints.reference, tr.joints.reference_velocity
-        # the drive tracks the bridge's latest reference, as quantized by the command frame
-        # (<= 5 ms old at 200 Hz while the wearer moves)
-        assert np.all(np.abs(ref - (tr.wearer.position + offset)) <= np.abs(tr.wearer.velocity) * 0.0051 + 0.002)
+        # the drive tracks the bridge's latest command: the reference extrapolated to the tick
+        # (<= 5 ms old at 200 Hz while the wearer moves), through the envelope, quantized
+        assert np.all(np.abs(ref - (tr.wearer.position + offset)) <= np.abs(tr.wearer.velocity) * 0.0051 + 0.01)
         expected = k * (ref - tr.wearer.position) + d * (refv - tr.wearer.velocity)
         np.testing.assert_allclose(js.effort, expected, atol=0.005 + 1e-9)  # torque frame step 0.01 Nm
     # references stop at 0.6 s: the bridge's watchdog sends safe stop, the ARM latches it
-    assert sim.exo.state == MODES["SAFE_STOP"]
+    assert sim.exo.state == MODES["SAFE_STOP"] and core.watchdog.safe_stop_reason == "REFERENCE_TIMEOUT"
     assert sink.statuses[-1].mode == MODES["SAFE_STOP"]
     assert all(abs(e) < 0.005 for e in sink.joint_states[-1].effort)

@@ -236,7 +236,7 @@ class CanBridgeNode(Node):
         self.create_timer(check_period, self._check_health)
         self.create_service(OperatorReset, "~/operator_reset", self._on_reset)
         # A backward jump of the node clock (sim reset, bag loop): safe stop CLOCK_JUMP.
-        self._jump_handle = self.get_clock().create_jump_handle(
+        self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
             post_callback=self._on_clock_jump)
         self._last_health_key = None
@@ -337,8 +337,7 @@ class CanBridgeNode(Node):
             self.get_logger().warning(f"{response.message} (reason text {who!r})")
             return response
         ok, text = self.core.operator_reset(self.now_s(), who)
-        response.success, response.message = ok, text
-        (self.get_logger().info if ok else self.get_logger().warning)(text)
+        response.success, response.message = ok, text  # (the core logs it)
         return response
 
     def _on_clock_jump(self, jump) -> None:

@@ -15,9 +15,13 @@ timed out, safe stop, fault, motors off) the drive is passive: tau = 0, q = q_w.
 Safety states (EXO_STATUS.mode value table): INIT -> ZERO_FORCE | ASSIST; a safe-stop command
 (any reason but NONE) -> SAFE_STOP, motors off, latched until `operator_reset()` (the DBC says
 the ARM leaves SAFE_STOP only by its own operator procedure); `inject_fault()` -> FAULT.
-Command problems raise transient faults reported in EXO_FAULT: a command whose CRC/DLC is wrong
-(COMMAND_CRC), outside the joint limits (JOINT_LIMIT), or missing for command_timeout_s after
-references had been flowing (COMMAND_TIMEOUT, counted in command_timeouts).
+Like the bridge, the drives never resume on their own after ANY stop: commands missing for
+command_timeout_s after they had been flowing -> COMMAND_TIMEOUT (counted in command_timeouts,
+fault latched) AND SAFE_STOP, latched until `operator_reset()`; commands arriving afterwards are
+ignored. Rejected command frames (sim_core decides: CRC/DLC -> COMMAND_CRC, outside the joint
+limits -> JOINT_LIMIT, a frozen or jumping sequence counter -> COMMAND_COUNTER) raise transient
+faults reported in EXO_FAULT and are never applied; if only rejected frames arrive, the command
+timeout stops the drives.
 """
 from __future__ import annotations
 
@@ -32,7 +36,8 @@ N_JOINTS = 4
 # value tables at start-up so the two cannot drift apart.
 MODES = {"INIT": 0, "ZERO_FORCE": 1, "ASSIST": 2, "SAFE_STOP": 3, "FAULT": 4}
 FAULTS = {"NONE": 0, "OVERCURRENT": 1, "ENCODER_FAULT": 2, "TORQUE_SENSOR_FAULT": 3, "JOINT_LIMIT": 4,
-          "COMMAND_TIMEOUT": 5, "COMMAND_CRC": 6, "OVERTEMPERATURE": 7, "UNDERVOLTAGE": 8, "EMERGENCY_BUTTON": 9}
+          "COMMAND_TIMEOUT": 5, "COMMAND_CRC": 6, "OVERTEMPERATURE": 7, "UNDERVOLTAGE": 8, "EMERGENCY_BUTTON": 9,
+          "COMMAND_COUNTER": 10}
 CMD_TRACK, CMD_HOLD, CMD_LIMITED = 0, 1, 2
 #: How long a transient command fault stays reported after its last occurrence (s).
 TRANSIENT_FAULT_S = 0.5
@@ -189,11 +194,14 @@ class Exoskeleton:
         # Reference timeouts (only after references had been flowing).
         had_ref = np.isfinite(self._t_cmd)
         stale = had_ref & (t - self._t_cmd > p.command_timeout_s)
-        for j in np.flatnonzero(stale & ~self._timed_out & powered):
+        timed_out = np.flatnonzero(stale & ~self._timed_out & powered)
+        for j in timed_out:
             self.command_timeouts = min(255, self.command_timeouts + 1)
-            self._faults[(FAULTS["COMMAND_TIMEOUT"], int(j))] = math.inf
-        for j in np.flatnonzero(~stale & had_ref):
-            self._faults.pop((FAULTS["COMMAND_TIMEOUT"], int(j)), None)
+            self._faults[(FAULTS["COMMAND_TIMEOUT"], int(j))] = math.inf   # cleared by operator_reset only
+        if timed_out.size:  # latched: the drives stay off until the operator resets them
+            self.state = MODES["SAFE_STOP"]
+            self.safe_stop_reason = 255
+            powered = False
         self._timed_out = stale
 
         ref = np.where(np.isnan(self._hold), self._ref, self._hold)

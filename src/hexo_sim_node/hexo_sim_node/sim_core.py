@@ -4,7 +4,14 @@ No ROS here: the demo, the tests and the ROS node all drive this class. Each tic
 default the greatest common divisor of the DBC cycle times = 1 ms):
 
 1. received frames are drained from the bus (non-blocking) and applied: joint commands,
-   safe-stop; malformed ones become EXO_FAULT reports, never a reference;
+   safe-stop; malformed ones become EXO_FAULT reports, never a reference. A command frame is
+   applied only if its CRC and DLC are right (else COMMAND_CRC), its values are in the DBC range
+   (else JOINT_LIMIT) and its sequence counter advanced by 1..MAX_COUNTER_STEP since the last
+   command frame of that joint (up to 3 lost frames are tolerated): a repeated (frozen) counter or
+   a larger jump (backwards, or a second sender interleaving its own sequence) rejects the frame
+   with fault COMMAND_COUNTER, and the next frame is judged against the rejected one's counter
+   (so a restarted sender is accepted from its second frame on, a frozen one never). Only
+   rejected frames -> the drives' command timeout -> latched SAFE_STOP (see exoskeleton.py);
 2. for every frame the DBC says the exoskeleton sends and whose cycle time divides the tick
    count, the value is computed at exactly this instant from the true state, sensor noise is
    added, the value is clipped to the signal's DBC range (sensor saturation) and the frame is
@@ -73,6 +80,10 @@ def _gcd_ms(times_s) -> float:
     return reduce(math.gcd, ms) / 1000.0 if ms else 0.001
 
 
+#: Largest accepted advance of a command frame's sequence counter (1 = none lost, 4 = 3 lost).
+MAX_COUNTER_STEP = 4
+
+
 class SimCore:
     def __init__(self, subject: str | SubjectProfile = "normative", seed: int = 0, bus=None,
                  protocol: Protocol | None = None, mode: str = "zero_force", noise_scale: float = 1.0,
@@ -113,7 +124,9 @@ class SimCore:
         self.send_timeout = 0.0
         #: Frame names not sent (a sensor that stopped, for staleness tests); "*" mutes all.
         self.muted: set[str] = set()
-        self.rx_counts: dict[str, int] = {"command": 0, "safe_stop": 0, "rejected": 0, "ignored": 0}
+        self.rx_counts: dict[str, int] = {"command": 0, "safe_stop": 0, "rejected": 0, "ignored": 0,
+                                          "rejected_counter": 0}
+        self._cmd_counter: dict[int, int] = {}  # joint -> counter of the last command frame judged
         self._fault_rotation = 0
         self._faults_reported: set = set()
         self._joint_index = {j.name: i for i, j in enumerate(self.protocol.mapping.joints)}
@@ -196,7 +209,15 @@ class SimCore:
                 self.rx_counts["rejected"] += 1
                 self.exo.reject_command(joint, "COMMAND_CRC", t)
                 return
-            _name, pos, vel, mode, _counter = decoded
+            _name, pos, vel, mode, counter = decoded
+            if counter is not None:
+                last = self._cmd_counter.get(joint)
+                self._cmd_counter[joint] = counter
+                if last is not None and not 1 <= (counter - last) % 256 <= MAX_COUNTER_STEP:
+                    self.rx_counts["rejected"] += 1
+                    self.rx_counts["rejected_counter"] += 1
+                    self.exo.reject_command(joint, "COMMAND_COUNTER", t)
+                    return
             self.rx_counts["command"] += 1
             self.exo.command(joint, pos, vel, mode, t)
         elif not msg.is_extended_id and fid == self._safe_stop_id:
@@ -212,6 +233,11 @@ class SimCore:
             self.exo.safe_stop(int(d.values[self.protocol.mapping.safe_stop.signal("reason")]), t)
         else:
             self.rx_counts["ignored"] += 1
+
+    def operator_reset(self) -> None:
+        """The ARM panel's operator procedure (Exoskeleton.operator_reset); command counters restart."""
+        self.exo.operator_reset()
+        self._cmd_counter.clear()
 
     def _drain_bus(self) -> None:
         if self.bus is None:

@@ -149,7 +149,7 @@ class SimNode(Node):
 
     def _on_reset(self, _req, resp):
         with self.lock:
-            self.sim.exo.operator_reset()
+            self.sim.operator_reset()
         resp.success, resp.message = True, "operator reset: SAFE_STOP/FAULT cleared"
         self.get_logger().info(resp.message)
         return resp
