@@ -167,7 +167,9 @@ class Publisher:
         self.signer, self.bridge = signer, bridge
         self.mode = None
         self.position = [v[0] for v in JOINTS.values()]
-        self.replay = None
+        # A genuine message recorded before any other and re-sent after newer ones: "replayed".
+        self.replay = sign_message(self.signer, self.message([1.1, 1.5, 1.1, 1.5]))
+        self.replay_armed = False
         self.running = True
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -190,9 +192,10 @@ class Publisher:
                 self.pub.publish(forged)
             elif mode == "unsigned":
                 self.pub.publish(self.message([1.1, 1.5, 1.1, 1.5]))
-            elif mode == "replayed":  # one genuine message again and again, with a fresh header stamp
-                if self.replay is None:
-                    self.replay = sign_message(self.signer, self.message([1.1, 1.5, 1.1, 1.5]))
+            elif mode == "replayed":
+                if not self.replay_armed:  # one newer genuine message first (harmless while stopped)
+                    self.pub.publish(sign_message(self.signer, self.message(self.position)))
+                    self.replay_armed = True
                 self.pub.publish(self.replay)
             time.sleep(0.005)
 

@@ -6,7 +6,8 @@ order on them:
 
 1. sim -> vcan -> bridge -> /hexo/joint_states, /hexo/shoe_forces, /hexo/imu, /hexo/status
    agree with the sim's ground truth within the DBC quantization (steps read from the Protocol);
-2. /hexo/reference -> bridge -> HLC_CMD frames (read raw) -> sim ground truth reference;
+2. signed /hexo/reference -> (signed operator reset of the bridge, then the sim's ARM reset) ->
+   bridge -> HLC_CMD frames (read raw) -> sim ground truth reference;
 3. the sim stops -> every frame stale; then a raw sender's frames stop -> stale within 100 ms of
    the last frame's kernel timestamp (bridge diagnostics stamp, the bridge's own clock);
 4. malformed frames -> counted per kind in /diagnostics, none becomes a JointState;
@@ -66,7 +67,7 @@ class Listener:
     """rclpy node in the pytest process, spun by a background thread. Records every message it
     receives as (monotonic receive time, msg); publishes `reference` at 50 Hz when set."""
 
-    def __init__(self):
+    def __init__(self, key_file: str):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -99,6 +100,14 @@ class Listener:
         self.ref_pub = self.node.create_publisher(JointReference, "/hexo/reference",
                                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.reference = None  # (names, positions, velocities, status)
+        from hexo_common.signing import LINK_GENERATOR, LINK_OPERATOR, Signer, load_key
+        from hexo_msgs.srv import OperatorReset
+        from std_srvs.srv import Trigger
+        key = load_key(key_file)
+        self.ref_signer, self.op_signer = Signer(key, LINK_GENERATOR), Signer(key, LINK_OPERATOR)
+        self.OperatorReset, self.Trigger = OperatorReset, Trigger
+        self.reset_client = self.node.create_client(OperatorReset, "/can_bridge/operator_reset")
+        self.arm_client = self.node.create_client(Trigger, "/hexo_sim/operator_reset")
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, name="listener", daemon=True)
@@ -132,12 +141,38 @@ class Listener:
                 msg.header.stamp = self.node.get_clock().now().to_msg()
                 msg.joint_names, msg.position, msg.velocity, msg.status = list(names), list(pos), list(vel), status
                 try:
-                    self.ref_pub.publish(msg)
+                    from hexo_common.ros_signing import sign_message
+                    self.ref_pub.publish(sign_message(self.ref_signer, msg))
                 except Exception:  # shutting down
                     if not self.ctx.ok():
                         return
                     raise
             time.sleep(0.02)
+
+    def call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        fut = client.call_async(request)
+        if not vcanutil.wait_until(fut.done, timeout, 0.05):
+            return None
+        return fut.result()
+
+    def enable_drives(self, timeout: float) -> str:
+        """The operator: signed reset of the bridge (retried while it refuses, e.g. until
+        references flow), then the ARM's (simulator's) own reset. Returns the bridge's answer."""
+        from hexo_common.ros_signing import sign_message
+        deadline = time.monotonic() + timeout
+        while True:
+            res = self.call(self.reset_client, sign_message(self.op_signer, self.OperatorReset.Request(reason="vcan")),
+                            timeout)
+            if res is not None and res.success:
+                break
+            if time.monotonic() > deadline:
+                raise AssertionError(f"bridge operator reset failed: {None if res is None else res.message}")
+            time.sleep(0.2)
+        arm = self.call(self.arm_client, self.Trigger.Request(), timeout)
+        assert arm is not None and arm.success, "the simulator's operator reset failed"
+        return res.message
 
     def diag(self, t0: float = -math.inf) -> list:
         """The DiagnosticArrays received at or after t0 (monotonic), deserialized (and cached)."""
@@ -315,21 +350,30 @@ class Rig:
 
 
 @pytest.fixture(scope="module")
-def rig(vcan_channel):
+def rig(vcan_channel, tmp_path_factory):
     from hexo_can_bridge.protocol import Protocol
+    from hexo_common.signing import create_key_file
 
+    key = str(tmp_path_factory.mktemp("key") / "command.key")
+    create_key_file(key)
     protocol = Protocol.load()
     procs = Procs()
-    wd = max(0.1, 0.2 * vcanutil.timeout_scale())
+    s = vcanutil.timeout_scale()
+    wd = max(0.1, 0.2 * s)
     # Started together: their (slow, in the VM) start-ups overlap.
     procs.start("can_bridge", ["can_bridge", "--ros-args", "-p", "interface:=socketcan",
                                "-p", f"channel:={vcan_channel}", "-p", f"stale_timeout:={STALE_TIMEOUT}",
-                               # the watchdog itself is unit-tested; here a VM hiccup must not
-                               # latch the simulated ARM in SAFE_STOP before test 2 is done
-                               "-p", f"watchdog_timeout:={wd}"])
+                               "-p", f"key_file:={key}",
+                               # the watchdog and the interlocks are unit-tested (and in
+                               # test_interlocks_vcan.py); here a VM hiccup must not stop test 2
+                               "-p", f"watchdog_timeout:={wd}", "-p", f"sensor_timeout:={max(0.05, 0.05 * s)}",
+                               "-p", f"reference_max_age:={max(0.5, 0.5 * s)}",
+                               "-p", f"reference_future_tolerance:={max(0.1, 0.1 * s)}",
+                               # zero-force mode: the joints follow the wearer, not these references
+                               "-p", "tracking_error_max:=3.0"])
     procs.start("sim", ["sim", "--interface", "socketcan", "--channel", vcan_channel, "--subject", "normative",
                         "--seed", "3", "--noise-scale", "0"])  # ground truth at every joint cycle (500 Hz)
-    listener = Listener()
+    listener = Listener(key)
     r = Rig(vcan_channel, protocol, procs, listener)
     try:
         t0 = time.monotonic()
@@ -481,10 +525,12 @@ def test_sim_frames_reach_topics_as_ground_truth(rig):
 
 
 # ================================================================ 2. reference -> command frames -> sim
-REF_A = {"left_hip": (0.31234, 0.1234), "left_knee": (0.62341, -0.5678),
-         "right_hip": (-0.21113, 0.9012), "right_knee": (1.04567, -1.3456)}
-REF_B = {"left_hip": (0.51111, -0.2222), "left_knee": (0.12345, 0.3333),
-         "right_hip": (0.40404, -0.4444), "right_knee": (0.80808, 0.5555)}
+# Constant references (velocity 0): the bridge extrapolates a reference by its velocity and moves
+# its envelope toward it, so only a resting target is sent as exactly its own value.
+REF_A = {"left_hip": (0.31234, 0.0), "left_knee": (0.62341, 0.0),
+         "right_hip": (-0.21113, 0.0), "right_knee": (1.04567, 0.0)}
+REF_B = {"left_hip": (0.51111, 0.0), "left_knee": (0.12345, 0.0),
+         "right_hip": (0.40404, 0.0), "right_knee": (0.80808, 0.0)}
 LIMITED = 2
 
 
@@ -500,6 +546,9 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
         for ref, status in ((REF_A, 0), (REF_B, LIMITED)):
             names = list(reversed(rig.names))  # any order: the bridge reorders by name
             ls.reference = (*_ref_tuple(ref, names), status)
+            if status == 0:  # the bridge starts stopped: the operator enables the drives
+                time.sleep(scaled(0.5))
+                record("test2_reset", ls.enable_drives(scaled(10.0)))
             t0 = time.monotonic()
 
             # a) the command frames on the wire (raw): every joint, its value, the status as mode
@@ -524,7 +573,14 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
                                                       for i, n in enumerate(rig.names)):
                         return True
                 return False
-            if not vcanutil.wait_until(tracking, scaled(6.0), 0.1):
+            ok = vcanutil.wait_until(tracking, scaled(6.0), 0.1)
+            last = ls.since("gt", t0)[-1:]
+            if not ok and last and last[0].exo_mode == 3:
+                # the (slow, in the VM) simulator timed out between two command frames and latched
+                # SAFE_STOP, as a real ARM does: the operator enables the drives again
+                record(f"test2_arm_relatched_status{status}", ls.enable_drives(scaled(10.0)))
+                ok = vcanutil.wait_until(tracking, scaled(6.0), 0.1)
+            if not ok:
                 last = ls.since("gt", t0)[-1:]
                 pytest.fail(f"sim ground truth never tracked {ref}; last truth reference "
                             f"{list(last[0].reference_position) if last else None}\n{rig.procs.tail('sim')}")

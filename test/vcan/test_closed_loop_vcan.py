@@ -38,13 +38,24 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     from hexo_live_model import training_model_file
     from hexo_msgs.msg import AdaptationReport, JointReference, SimGroundTruth
 
+    from hexo_common.signing import create_key_file
+
     model = training_model_file(tmp_path, seconds=8.0, dt=0.01)
+    key = str(tmp_path / "command.key")
+    create_key_file(key)       # every node of this run signs / verifies with it ($HEXO_KEY_FILE)
+    env = {"HEXO_KEY_FILE": key}
+    raw_spawn = spawn
+    spawn = lambda argv, name=None: raw_spawn(argv, name=name, env=env)  # noqa: E731
     scale = vcanutil.timeout_scale()
     rate = 0.5 / scale                       # what the host tests use, divided by the slowdown
     walk = 4.5                               # simulated seconds: 3-4 cycles per leg
     sim_time = {"use_sim_time": True}
+    # Timeouts are on the /clock (sim time), so they need no scaling by the rate; the margins here
+    # are for the VM's bursty /clock delivery. Zero-force mode: the joints follow the wearer, not
+    # the reference, so the tracking-error interlock is out of this test (it has its own).
     spawn(["can_bridge", *_ros({**sim_time, "interface": "socketcan", "channel": vcan_channel,
-                                "watchdog_timeout": max(0.1, 0.2 * scale)})], name="can_bridge")
+                                "sensor_timeout": 0.05, "tracking_error_max": 3.0,
+                                "reference_future_tolerance": 0.1})], name="can_bridge")
     spawn(["gait_phase", *_ros(sim_time)], name="gait_phase")
     spawn(["promp_generator", *_ros({**sim_time, "model_file": str(model), "stale_timeout": 0.1})],
           name="promp_generator")
@@ -73,7 +84,8 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
             executor.spin_once(timeout_sec=0.1)
         sim = spawn(["sim", "--interface", "socketcan", "--channel", vcan_channel, "--subject", "new_short_light",
                      "--seed", "4", "--duration", str(walk), "--rate", f"{rate:.4f}"], name="sim")
-        # The operator clears the start-up safe stop once references flow (as in the demo).
+        # The operator enables the drives once references flow (as in the demo): the signed
+        # reset of the bridge, then the simulated ARM's own reset.
         spawn([sys.executable, "-m", "hexo_motion.demo.operator", "--timeout", str(walk / rate)], name="operator")
         deadline = time.monotonic() + walk / rate * 2.0 + 30.0 * scale
         while sim.poll() is None and time.monotonic() < deadline:
