@@ -205,3 +205,84 @@ def test_recorder_with_sim_time_stamps_with_the_players_clock(tmp_path):
     assert stamps == sorted(stamps)
     # Bag time (not wall time): within the source's span plus a little clock lag.
     assert t0 <= stamps[0] and stamps[-1] <= t0 + 199 * 5_000_000 + 10**9
+
+
+def test_recorder_survives_garbage_and_a_backward_clock_jump(tmp_path):
+    """Garbage bytes published on a topic change nothing, a backward /clock jump is logged and counted while
+    recording goes on; /diagnostics says so and the bag is complete (exit 0). (A topic with two
+    types is skipped and counted too, but which the recorder sees first is a discovery race.)"""
+    ros_or_skip()
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from hexo_motion.bag import BagReader
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("rec_odd_talker", context=context)
+    diags = []
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: diags.extend(s for s in m.status if s.name == "hexo_motion: recorder"), 10)
+    clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+    data = node.create_publisher(String, "/rec2/data", QoSProfile(depth=100))
+    garbage = node.create_publisher(JointState, "/rec2/garbage", QoSProfile(depth=100))
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+
+    def tick(t):
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = int(t), int(round((t % 1) * 1e9))
+        clock.publish(c)
+
+    bag = tmp_path / "odd"
+    rec = start(node_cmd("recorder_node", "-o", str(bag), "--regex", "/rec2/.*", "--use-sim-time",
+                         "--polling-interval", "50"))
+    blobs = [bytes(range(n)) for n in (0, 1, 3, 17, 64)]
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not (data.get_subscription_count() and garbage.get_subscription_count()
+                                                   and clock.get_subscription_count()):
+            tick(100.0)
+            spin(0.05)
+        assert data.get_subscription_count() and garbage.get_subscription_count()
+        for i in range(20):
+            tick(100.0 + 0.01 * i)
+            spin(0.01)
+            data.publish(String(data=f"before {i}"))
+        for blob in blobs:
+            garbage.publish(blob)                  # serialized bytes that are no JointState
+        for i in range(20):
+            tick(10.0 + 0.01 * i)                  # the clock went back 90 s (a simulator reset)
+            spin(0.01)
+            data.publish(String(data=f"after {i}"))
+        spin(2.5)                                  # a diagnostics period after the jump
+        rec.send_signal(signal.SIGINT)
+        _out, err = rec.communicate(timeout=30)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert rec.returncode == 0, err
+    assert "clock jumped back" in err
+    reader = BagReader(bag)
+    got = [(m.topic, m.log_time, m.data) for m in reader.messages()]
+    texts = [reader.deserialize(m).data for m in reader.messages() if m.topic == "/rec2/data"]
+    assert texts == [f"before {i}" for i in range(20)] + [f"after {i}" for i in range(20)]
+    # Serialized bytes that are no JointState: Fast DDS does not deliver them (measured: neither
+    # raw nor typed subscribers receive them), so they cannot reach a node; nothing else changed.
+    assert all(t in ("/rec2/data", "/rec2/garbage") for t, _, _ in got)
+    after = [lt for t, lt, _ in got if t == "/rec2/data"][20:]
+    assert all(lt < 11 * 10**9 for lt in after)     # stamped on the clock after the jump
+    values = {kv.key: kv.value for kv in diags[-1].values}
+    assert int(values["clock_jumps"]) >= 1
+    assert int(values["bug"]) == 0 and int(values["written"]) == 40

@@ -13,6 +13,7 @@
 """
 from __future__ import annotations
 
+import functools
 import time
 import traceback
 from collections import Counter
@@ -53,6 +54,7 @@ class InputGuard:
         """`callback` that never raises: an escaped exception is counted as `bug` and logged."""
         name = what or getattr(callback, "__name__", "callback")
 
+        @functools.wraps(callback)     # keeps the signature: rclpy passes MessageInfo by it
         def guarded(*args, **kwargs):
             try:
                 return callback(*args, **kwargs)
@@ -63,7 +65,6 @@ class InputGuard:
                           f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
                 return None
 
-        guarded.__name__ = f"guarded_{name}"
         return guarded
 
     def values(self) -> dict:

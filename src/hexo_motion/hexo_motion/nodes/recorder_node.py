@@ -14,6 +14,19 @@ a queue; a writer thread serializes chunks and compresses, so a slow chunk does 
 
 SIGINT and SIGTERM both stop discovery, drain what DDS already delivered, write the final
 rosbag2 metadata record, the MCAP summary and ``metadata.yaml``, and exit 0.
+
+No topic or message stops the recording: messages are never deserialized; a topic that cannot be
+recorded is skipped, logged and counted by reason (``skipped.several_types``,
+``skipped.type_not_installed``, ``skipped.add_topic_failed``, ``skipped.subscribe_failed``); an
+exception that escapes a callback anyway is counted as ``bug`` and recording goes on. Only a
+failing bag write (disk full) ends the recording (exit 1). `/diagnostics` (name
+"hexo_motion: recorder", every second on the steady clock): messages received and written, queue
+length, topics recorded, skips per reason, clock jumps, bugs.
+
+Time: with ``--use-sim-time`` messages are stamped with the /clock time (as rosbag2 does). A
+backward jump of that clock (a simulator reset, a player looping) is logged and counted
+(``clock_jumps``): recording goes on, the later messages carry the earlier log times, so a
+reader ordering by log time sees both runs interleaved; the warning names the instant.
 """
 from __future__ import annotations
 
@@ -34,9 +47,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from ..bag import qos as bag_qos
 from ..bag.reader import message_class
 from ..bag.writer import DEFAULT_CHUNK_SIZE, Rosbag2McapWriter
+from .input_guard import InputGuard, on_backward_jump
+from .ros_util import diagnostic
 
 
 _BURST = 256  # messages taken per callback at most, so one busy topic cannot starve the others
@@ -122,14 +140,43 @@ class RecorderNode(Node):
         self.subscribed: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.write_error: BaseException | None = None
+        self.guard = InputGuard(self)              # skips per reason, bugs; throttled log
+        self.clock_jumps = 0
+        self.last_jump = ""
         self._stop_writer = threading.Event()
         self._thread = threading.Thread(target=self._drain_loop, name="bag-writer", daemon=True)
         self._thread.start()
-        self.discover()
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+        self.guard.wrap(self.discover)()
         # Discovery runs on the steady clock: with use_sim_time a ROS-clock timer would not fire
         # until /clock flows, so topics published before that would be missed.
-        self.create_timer(max(polling_ms, 10) / 1000.0, self.discover,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(polling_ms, 10) / 1000.0, self.guard.wrap(self.discover), clock=steady)
+        self.create_timer(1.0, self.guard.wrap(self.on_diagnostics), clock=steady)
+        self._jump_handle = on_backward_jump(self, self.guard.wrap(self.on_clock_jump, "on_clock_jump"))
+
+    def on_clock_jump(self, why: str) -> None:
+        """The stamping clock went back: say so, count it, keep recording (see the module doc)."""
+        self.clock_jumps += 1
+        self.last_jump = f"{why} at log time {self._now_ns() * 1e-9:.3f} s"
+        self.get_logger().warning(f"{self.last_jump}: recording goes on; later messages carry earlier log "
+                                  f"times", throttle_duration_sec=1.0)
+
+    def skip(self, topic: str, reason: str, detail: str) -> None:
+        self.skipped.add(topic)
+        self.guard.reject(reason, f"not recording {topic}: {detail}")
+
+    def on_diagnostics(self) -> None:
+        skipped = {f"skipped.{k}": v for k, v in sorted(self.guard.rejected.items()) if k != "bug"}
+        values = {"received": self.received + len(self.queue), "written": self.received, "queued": len(self.queue),
+                  "topics": len(self.subscribed), **skipped, "bug": self.guard.rejected.get("bug", 0),
+                  "clock_jumps": self.clock_jumps, "last_clock_jump": self.last_jump,
+                  "write_error": repr(self.write_error) if self.write_error else ""}
+        level = DiagnosticStatus.ERROR if self.write_error else (
+            DiagnosticStatus.WARN if (self.guard.total or self.clock_jumps) else DiagnosticStatus.OK)
+        self.pub_diag.publish(diagnostic(self, "hexo_motion: recorder", level,
+                                         self.guard.last or self.last_jump or "ok", values))
 
     # -- discovery --------------------------------------------------------------------------------
 
@@ -138,19 +185,20 @@ class RecorderNode(Node):
             if topic in self.subscribed or topic in self.skipped or not self.selector(topic):
                 continue
             if len(types) != 1:
-                self.get_logger().warning(f"not recording {topic}: it has several types {types}")
-                self.skipped.add(topic)
+                self.skip(topic, "several_types", f"it has several types {types}")
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
                 continue  # no publisher yet (a subscriber-only topic): look again next poll
-            self._subscribe(topic, types[0], publishers)
+            try:
+                self._subscribe(topic, types[0], publishers)
+            except Exception as exc:  # e.g. a QoS rclpy refuses: skip this topic, keep the rest
+                self.skip(topic, "subscribe_failed", f"{type(exc).__name__}: {exc}")
 
     def _subscribe(self, topic, type_name, publishers):
         cls = message_class(type_name)
         if cls is None:
-            self.get_logger().warning(f"not recording {topic}: type {type_name} is not installed here")
-            self.skipped.add(topic)
+            self.skip(topic, "type_not_installed", f"type {type_name} is not installed here")
             return
         offers = [bag_qos.dict_from_rclpy(p.qos_profile) for p in publishers]
         hashes = {type_hash_string(p) for p in publishers} - {""}
@@ -158,8 +206,7 @@ class RecorderNode(Node):
             self.writer.add_topic(topic, type_name, offered_qos=offers, exact_cdr=True,
                                   type_hash=hashes.pop() if len(hashes) == 1 else None)
         except Exception as exc:  # e.g. definition not found: say so, keep recording the rest
-            self.get_logger().error(f"not recording {topic}: {exc}")
-            self.skipped.add(topic)
+            self.skip(topic, "add_topic_failed", str(exc))
             return
         qos = bag_qos.subscription_qos_for_offers(offers, depth=self.qos_depth)
         now_ns = self._now_ns
@@ -184,7 +231,7 @@ class RecorderNode(Node):
                 queue.append((topic, data, now_ns(), info.get("source_timestamp", 0),
                               info.get("publication_sequence_number", 0)))
 
-        sub = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        sub = self.create_subscription(cls, topic, self.guard.wrap(on_message, f"on_message {topic}"), qos, raw=True)
         holder.append(sub)
         self.subscribed[topic] = sub
         self.get_logger().info(f"recording {topic} [{type_name}] "
