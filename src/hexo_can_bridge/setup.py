@@ -15,7 +15,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob.glob(os.path.join(config_dir, "*")))),
+        ("share/" + package_name + "/config", sorted(f for f in glob.glob(os.path.join(config_dir, "*"))
+                                                     if os.path.isfile(f))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
