@@ -82,6 +82,71 @@ def test_refuses_to_start_without_a_key(channel, tmp_path):
         rclpy.shutdown(context=ctx)
 
 
+def test_refuses_to_start_with_limits_wider_than_the_dbc(channel, key_file):
+    from hexo_common.joint_limits import JointLimitsError
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(JointLimitsError, match=r"left_knee.position_max 2.5 > DBC range"):
+            CanBridgeNode(context=ctx, parameter_overrides=[
+                Parameter("interface", value="virtual"), Parameter("channel", value=channel),
+                Parameter("key_file", value=key_file), Parameter("joint_limits.left_knee.position_max", value=2.5)])
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_limits_are_read_only_parameters_with_the_params_file_defaults(ros):
+    from hexo_common.joint_limits import JointLimits
+    from hexo_common.ros_limits import installed_params_file
+
+    bridge, _ = ros
+    shipped = JointLimits.from_params_file(installed_params_file("hexo_can_bridge"))
+    for joint in JOINTS:
+        for field in ("position_min", "position_max", "velocity_max", "acceleration_max"):
+            p = bridge.get_parameter(f"joint_limits.{joint}.{field}")
+            assert p.value == getattr(shipped[joint], field)
+    res = bridge.set_parameters([Parameter("joint_limits.left_hip.velocity_max", value=50.0)])
+    assert not res[0].successful  # read-only
+
+
+def test_backward_sim_clock_jump_is_seen(channel, key_file):
+    from rosgraph_msgs.msg import Clock
+    from builtin_interfaces.msg import Time
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    bridge = CanBridgeNode(context=ctx, parameter_overrides=[
+        Parameter("interface", value="virtual"), Parameter("channel", value=channel),
+        Parameter("key_file", value=key_file), Parameter("use_sim_time", value=True)])
+    probe = rclpy.create_node("clock_probe", context=ctx)
+    pub = probe.create_publisher(Clock, "/clock", 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(bridge)
+    ex.add_node(probe)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        assert _wait(lambda: bridge.count_publishers("/clock") >= 1)
+        t = [100.0]
+
+        def tick():
+            t[0] += 0.01
+            pub.publish(Clock(clock=Time(sec=int(t[0]), nanosec=int((t[0] % 1) * 1e9))))
+            return bridge.now_s() > 100.0
+        assert _wait(tick)
+        pub.publish(Clock(clock=Time(sec=50, nanosec=0)))
+        assert _wait(lambda: bridge.core.watchdog.clock_jumps >= 1)
+        assert bridge.core.watchdog.state == "SAFE_STOP"
+    finally:
+        bridge.close()
+        ex.shutdown()
+        bridge.destroy_node()
+        probe.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=2)
+
+
 def test_joint_state_and_diagnostics_on_topics_and_reference_to_command_frames(ros, peer, proto):
     bridge, probe = ros
     states, diags = [], []

@@ -129,7 +129,7 @@ class ThrottledLog:
             return
         now = self._clock()
         last = self._last.get(key)
-        if last is not None and now - last < self._period:
+        if last is not None and 0 <= now - last < self._period:  # (a clock that went back: log now)
             self._suppressed[key] += 1
             return
         n = self._suppressed.pop(key, 0)
