@@ -15,7 +15,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob.glob(os.path.join(config_dir, "*")))),
+        # files only: config/ also has folders (foxglove/, fastdds/), installed below each as its own
+        ("share/" + package_name + "/config", sorted(p for p in glob.glob(os.path.join(config_dir, "*")) if os.path.isfile(p))),
+        ("share/" + package_name + "/config/foxglove", sorted(glob.glob(os.path.join(config_dir, "foxglove", "*.json")))),
+        ("share/" + package_name + "/config/fastdds", sorted(glob.glob(os.path.join(config_dir, "fastdds", "*.xml")))),
         ("share/" + package_name + "/launch", sorted(glob.glob("launch/*.launch.py"))),
     ],
     install_requires=["setuptools"],
@@ -38,6 +41,7 @@ setup(
         "hexo-bag = hexo_motion.offline.cli:bag_main",
         "hexo-learn = hexo_motion.offline.cli:learn_main",
         "hexo-eval = hexo_motion.offline.cli:eval_main",
+        "foxglove_bridge = hexo_motion.nodes.foxglove_bridge_node:main",
         ],
     },
 )

@@ -1,0 +1,143 @@
+"""`ros2 run hexo_motion foxglove_bridge`: the running graph as a Foxglove WebSocket endpoint.
+
+Foxglove (app or browser) connects to ws://HOST:PORT and sees one channel per graph topic, with
+message encoding "cdr" and schema encoding "ros2msg" (schema text as our bags carry it, see
+hexo_motion/foxglove/endpoint.py), so the layout config/foxglove/hexo.json works live and on bags.
+
+    foxglove_bridge [--ros-args -p host:=127.0.0.1 -p port:=8765 -p topics:="[/hexo/status]"
+                     -p all_topics:=false -p use_sim_time:=true]
+
+Parameters:
+  host (127.0.0.1)   interface to listen on; "0.0.0.0" (all interfaces) only when you mean it: the
+                     endpoint has no authentication and shows everything it carries
+  port (8765)        TCP port (0 = any free port; the chosen one is logged)
+  topics             topics carried (default GRAPH_TOPICS); each is advertised once it has a
+                     publisher (its type is then known)
+  all_topics (false) carry every topic discovered instead
+  poll_period (0.2 s, steady clock)   topic discovery and subscription upkeep
+
+Data path: a topic's DDS subscription (raw=True: serialized CDR, never deserialized) exists only
+while a Foxglove client is subscribed to its channel, so an idle endpoint costs no CPU per message.
+Its QoS follows the publishers' offers as the recorder's does (reliable / transient_local only when
+every publisher offers it: a late client still gets the latest /hexo/status). Log time = the node
+clock (simulated time under use_sim_time, like the bags). Nothing a topic carries can stop the
+node: a topic that cannot be carried is skipped and counted by reason in /diagnostics
+("hexo_motion: foxglove_bridge", 1 Hz).
+"""
+from __future__ import annotations
+
+import collections
+import sys
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+from ..bag import qos as bag_qos
+from ..bag.reader import message_class
+from ..foxglove.endpoint import DEFAULT_HOST, DEFAULT_PORT, EndpointError, FoxgloveEndpoint
+from .input_guard import InputGuard
+from .ros_util import diagnostic, spin_node
+
+#: What the demo records (hexo_motion.demo.run.RECORDED) and the layout shows.
+GRAPH_TOPICS = ("/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
+                "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth",
+                "/hexo/status", "/hexo/command_sent", "/diagnostics")
+
+
+class FoxgloveBridgeNode(Node):
+    def __init__(self):
+        super().__init__("foxglove_bridge")
+        D = ParameterDescriptor
+        p = {x.name: x.value for x in self.declare_parameters("", [
+            ("host", DEFAULT_HOST, D(description="interface to listen on (127.0.0.1; 0.0.0.0 = all)", read_only=True)),
+            ("port", DEFAULT_PORT, D(description="TCP port (0 = any free port)", read_only=True)),
+            ("topics", list(GRAPH_TOPICS), D(description="topics carried", read_only=True)),
+            ("all_topics", False, D(description="carry every discovered topic", read_only=True)),
+            ("poll_period", 0.2, D(description="s between discovery passes (steady clock)", read_only=True)),
+        ])}
+        self.wanted = set(p["topics"])
+        self.all_topics = bool(p["all_topics"])
+        self.guard = InputGuard(self)
+        self.endpoint = FoxgloveEndpoint(host=p["host"], port=int(p["port"]))
+        self.classes: dict[str, type] = {}
+        self.subscriptions_by_topic: dict[str, object] = {}
+        self.skipped: set[str] = set()
+        self.forwarded: collections.Counter = collections.Counter()
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(float(p["poll_period"]), 0.02), self.guard.wrap(self.upkeep), clock=steady)
+        self.create_timer(1.0, self.guard.wrap(self.on_diagnostics), clock=steady)
+        self.get_logger().info(f"Foxglove WebSocket endpoint on {self.endpoint.url()} "
+                               f"({'all topics' if self.all_topics else f'{len(self.wanted)} topics'})")
+
+    # ------------------------------------------------------------------ discovery and upkeep
+    def upkeep(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.classes or topic in self.skipped:
+                continue
+            if not (self.all_topics or topic in self.wanted):
+                continue
+            if len(types) != 1:
+                self._skip(topic, "several_types", f"it has several types {types}")
+                continue
+            cls = message_class(types[0])
+            if cls is None:
+                self._skip(topic, "type_not_installed", f"type {types[0]} is not installed here")
+                continue
+            try:
+                self.endpoint.add_topic(topic, types[0])
+            except EndpointError as exc:
+                self._skip(topic, "no_definition", str(exc))
+                continue
+            self.classes[topic] = cls
+        for topic in self.classes:
+            wanted = self.endpoint.subscribed(topic)
+            sub = self.subscriptions_by_topic.get(topic)
+            if wanted and sub is None:
+                self._subscribe(topic)
+            elif not wanted and sub is not None:
+                self.destroy_subscription(sub)
+                del self.subscriptions_by_topic[topic]
+
+    def _skip(self, topic: str, reason: str, detail: str) -> None:
+        self.skipped.add(topic)
+        self.guard.reject(reason, f"not carrying {topic}: {detail}")
+
+    def _subscribe(self, topic: str) -> None:
+        offers = [bag_qos.dict_from_rclpy(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+        qos = bag_qos.subscription_qos_for_offers(offers, depth=100)
+        clock = self.get_clock()
+        endpoint = self.endpoint
+
+        forwarded = self.forwarded
+
+        def forward(data):  # one parameter: rclpy passes no MessageInfo
+            if endpoint.publish(topic, data, clock.now().nanoseconds):
+                forwarded[topic] += 1
+
+        self.subscriptions_by_topic[topic] = self.create_subscription(
+            self.classes[topic], topic, self.guard.wrap(forward, f"forward {topic}"), qos, raw=True)
+
+    # ------------------------------------------------------------------ diagnostics
+    def on_diagnostics(self) -> None:
+        values = {"url": self.endpoint.url(), "channels": len(self.classes),
+                  "subscribed": len(self.subscriptions_by_topic), "forwarded": sum(self.forwarded.values()),
+                  **{f"skipped.{k}": v for k, v in sorted(self.guard.rejected.items())}}
+        level = DiagnosticStatus.WARN if self.guard.total else DiagnosticStatus.OK
+        self.pub_diag.publish(diagnostic(self, "hexo_motion: foxglove_bridge", level, self.guard.last or "ok", values))
+
+    def close(self) -> None:
+        self.endpoint.close()
+
+
+def main(args=None) -> int:
+    return spin_node(FoxgloveBridgeNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
