@@ -76,7 +76,7 @@ def test_a_stage_walked_under_control_is_scored_on_its_controlled_cycles_only(de
     assert np.isnan(r[1]).all()
     np.testing.assert_allclose(r[2:], np.tile([0.01, 0.02], (7, 1)), atol=1e-9)
     block = _section(text, "test_1_new_short_light")
-    assert "under control: drives enabled at 0.50 s, 0 safe stops" in block
+    assert "under control: drives enabled 0.50 s into the stage, 0 safe stops" in block
     assert "cycles scored: 7 of 8 (excluded: 1 before the drives were enabled)" in block
     c = res["control"]["test_1_new_short_light"]
     assert c["safe_stops"] == 0 and c["operator_resets"] == 1 and c["violations"] == 0

@@ -61,7 +61,7 @@ pytestmark = pytest.mark.ros
 SEED = 3
 SIM_SECONDS = 20.0
 TOPICS = ["/hexo/joint_states", "/hexo/shoe_forces", "/hexo/gait_events", "/hexo/reference",
-          "/hexo/adaptation", "/hexo/promp_weights"]
+          "/hexo/adaptation", "/hexo/promp_weights", "/hexo/status", "/hexo/command_sent"]
 # The adapter node's parameters, given to the node explicitly and mirrored in the evaluation's
 # AdapterConfig (PI^BB "adapt" 0.5 with floor 1e-6 is what the node always builds).
 ADAPTER_PARAMS = {"seed": SEED, "num_rollouts": 50, "num_steps": 150, "iterations_per_cycle": 20,
@@ -91,7 +91,10 @@ def _node(env, logs, exe, params=None, args=()):
 def live_walk(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval_vs_live")
     model = training_model_file(root)
-    env = ros_env(domain_id=random.Random(os.getpid() * 17).randrange(120, 230))
+    from hexo_common.signing import create_key_file
+    key = root / "command.key"                 # the bridge, generator and adapter need a signing key
+    create_key_file(str(key))
+    env = ros_env(domain_id=random.Random(os.getpid() * 17).randrange(120, 230), extra={"HEXO_KEY_FILE": str(key)})
     bag = root / "walk"
     procs = [NodeProcess.node("hexo_motion", "recorder", root, env, args=["-o", str(bag), "--use-sim-time",
                                                                          "--topics", *TOPICS]),
@@ -104,6 +107,8 @@ def live_walk(tmp_path_factory):
                                  args=["--subject", "new_short_light", "--seed", "5", "--duration", str(SIM_SECONDS),
                                        "--channel", "hexo_eval_live", "--rate", "0.5"])
         procs.append(sim)
+        # the bridge starts stopped: the operator enables the drives once references flow
+        procs.append(NodeProcess.module("hexo_motion.demo.operator", root, env, label="operator"))
         assert sim.wait(SIM_SECONDS / 0.5 + 30) == 0, sim.log_tail()
         time.sleep(1.0)                        # the last cycle's update and report
     finally:
@@ -220,11 +225,21 @@ def test_per_cycle_r_before_matches_the_live_reports(live_walk, leg):
     assert other[0] <= FIRST_CYCLE_TOL and other[1:EARLY_CYCLES].max() > FIRST_CYCLE_TOL, np.round(other, 5)
 
 
+def _force(live_walk):
+    """The plain hexo-eval result; a skip when it refused the run (the closed loop safe-stopped:
+    hexo-eval gives no numbers from a run that was not under control, demo.control)."""
+    force = live_walk["force"]
+    if force.get("refused"):
+        pytest.skip(f"hexo-eval refused the live run: {force['refused']} (control {force.get('control')})")
+    return force
+
+
 @pytest.mark.parametrize("leg", ["L", "R"])
 def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
     """hexo-eval's own heel strikes (from the recorded shoe forces) are the gait-phase node's:
-    every live strike that closed an adapted cycle is a cycle end of the evaluation (1 ms)."""
-    legs = live_walk["force"]["legs"][leg]
+    every live strike that closed an adapted cycle is a cycle end of the evaluation (1 ms), as a
+    scored cycle or one it refused (e.g. "not walked under control": before the operator reset)."""
+    legs = _force(live_walk)["legs"][leg]
     rows = legs["cycles"]
     ends = np.array([r["t_start"] + r["duration"] for r in rows] + [r["t_start"] for r in rows]
                     + [r["t_start"] for r in legs["rejected"]])          # every strike it found
@@ -252,9 +267,10 @@ def test_summary_before_and_after_match(live_walk, leg):
     applied to the live reports. Its first cycle may start one strike earlier than the live
     adapter's (the recorder saw a strike the node did not, or the reverse), which shifts its RNG
     stream: hence "after" within AFTER_TOL (the seed control's after-level differences, measured
-    1-4 mrad), and "before" compared on the first cycle both adapted."""
+    1-4 mrad), and "before" compared on the first cycle both adapted. (hexo-eval also leaves out
+    the cycles walked before the operator reset enabled the drives: the live adapter does not.)"""
     live = np.array([rep.cost_before for rep in live_walk["reports"][leg]])       # (n, 2)
-    rows = live_walk["force"]["legs"][leg]["cycles"]
+    rows = _force(live_walk)["legs"][leg]["cycles"]
     summary = live_walk["force"]["legs"][leg]["summary"]["promp"]
     first_live_end = live_walk["strikes"][leg][int(live_walk["reports"][leg][0].cycle_index)]
     first = next((r for r in rows if abs(r["t_start"] + r["duration"] - first_live_end) <= 1e-3), None)

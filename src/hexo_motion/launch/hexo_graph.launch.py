@@ -1,8 +1,20 @@
 """Launch the HEXO motion graph on a real Jazzy install: `ros2 launch hexo_motion hexo_graph.launch.py
-model_file:=/path/model.json [state_file:=...] [channel:=can0] [use_sim:=false]`.
+model_file:=/path/model.json [state_file:=...] [channel:=can0] [key_file:=...] [use_sim:=false]`.
 
 Starts the CAN bridge (SocketCAN), gait phase, ProMP generator, PI^BB adapter and the MCAP recorder
-with config/hexo_motion.yaml; `use_sim:=true` adds the simulated exoskeleton on the same bus.
+with config/hexo_motion.yaml (the one place of the joint limits: the bridge and the generator both
+enforce its `/**` joint_limits); `use_sim:=true` adds the simulated exoskeleton on the same bus.
+
+Commands are signed: the bridge, the generator and the adapter read the deployment's key from
+`key_file` ("" = $HEXO_KEY_FILE, else ~/.config/hexo/command.key; create it once with
+`hexo-keygen PATH`, mode 0600); a node without a readable key refuses to start.
+
+The drives are NOT enabled by this launch: the bridge starts stopped (safe-stop frames, reason
+STARTUP) and stays stopped after any safe stop. Once references flow and the wearer is ready, the
+operator enables them with `hexo-operator reset` (a signed operator reset, same key; it asks for
+confirmation) and clears the exoskeleton's own SAFE_STOP at its ARM panel; `hexo-operator status`
+shows the bridge's state.
+
 (`ros2 launch` is not installable on the development machine; this file is for real installs and
 is checked by a test that loads it without launch_ros when that is unavailable.)
 """
@@ -22,21 +34,26 @@ def generate_launch_description():
     state = LaunchConfiguration("state_file")
     channel = LaunchConfiguration("channel")
     use_sim = LaunchConfiguration("use_sim")
+    key = LaunchConfiguration("key_file")
     return LaunchDescription([
         DeclareLaunchArgument("model_file", description="ProMP model written by hexo-learn"),
         DeclareLaunchArgument("state_file", default_value="", description="persisted PI^BB state"),
         DeclareLaunchArgument("channel", default_value="can0", description="SocketCAN interface"),
+        DeclareLaunchArgument("key_file", default_value="",
+                              description="command signing key (hexo-keygen); '' = $HEXO_KEY_FILE or "
+                                          "~/.config/hexo/command.key"),
         DeclareLaunchArgument("use_sim", default_value="false", description="also start the simulator"),
         DeclareLaunchArgument("record_dir", default_value="hexo_bag", description="MCAP output folder"),
         Node(package="hexo_sim_node", executable="sim", name="hexo_sim", condition=IfCondition(use_sim),
              parameters=[{"interface": "socketcan", "channel": channel}]),
         Node(package="hexo_can_bridge", executable="can_bridge", name="can_bridge",
-             parameters=[{"interface": "socketcan", "channel": channel}]),
+             parameters=[params, {"interface": "socketcan", "channel": channel, "key_file": key}]),
         Node(package="hexo_motion", executable="gait_phase", name="gait_phase", parameters=[params]),
         Node(package="hexo_motion", executable="promp_generator", name="promp_generator",
-             parameters=[params, {"model_file": model}]),
+             parameters=[params, {"model_file": model, "key_file": key}]),
         Node(package="hexo_motion", executable="pibb_adapter", name="pibb_adapter",
-             parameters=[params, {"model_file": model, "state_file": state}]),
+             parameters=[params, {"model_file": model, "state_file": state, "key_file": key}]),
+        # Records every topic, /hexo/command_sent (what the bridge put on the bus) and /hexo/status included.
         Node(package="hexo_motion", executable="recorder", name="recorder",
              arguments=["--output", LaunchConfiguration("record_dir")]),
     ])

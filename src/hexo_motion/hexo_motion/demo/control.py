@@ -202,7 +202,9 @@ def summarize(rec: ControlRecord, limits, strikes=None) -> dict:
     ep = drive_episodes(rec.status_t, rec.status_off, rec.status_reason, rec.walk_end)
     held = int((rec.ref_status == REF_HOLD).sum())
     refs = int(rec.ref_t.size)
+    firsts = [x[0] for x in (rec.status_t, rec.ref_t, rec.cmd_t) if x.size]
     out = {
+        "t0": float(min(firsts)) if firsts else 0.0,      # the stage's first stamp: times are printed from it
         "status_recorded": bool(rec.status_t.size),
         "closed_loop": bool(refs or ep["enabled_at"] is not None),
         "drives_enabled_at": ep["enabled_at"],
@@ -293,6 +295,18 @@ def motion_rows(summary: dict) -> list[str]:
     return rows
 
 
+def stage_line(name: str, summary: dict) -> str:
+    """One line per stage, printed as soon as it has walked."""
+    s = summary
+    if not s["closed_loop"]:
+        return f"  {name}: zero-force recording (no reference commanded)"
+    why = refusal(s)
+    head = why.upper() if why else "under control"
+    return (f"  {name}: {head}; safe stops {s['safe_stops']}, interlock trips {s['interlock_trips']}, operator resets "
+            f"{s['operator_resets']}, held {100 * s['held_fraction']:.1f} %, envelope-limited {s['generator_limited']}"
+            f" (generator) / {s['bridge_limited']} (bridge), envelope violations {s['violations']}")
+
+
 def format_stage(name: str, summary: dict) -> str:
     """The per-stage block of the demo report (markdown)."""
     s = summary
@@ -304,11 +318,12 @@ def format_stage(name: str, summary: dict) -> str:
     elif why:
         lines.append(f"- **{why}**: no result from this stage")
     else:
-        lines.append(f"- under control: drives enabled at {_f(s['drives_enabled_at'], 2)} s, 0 safe stops")
+        lines.append(f"- under control: drives enabled {_f(s['drives_enabled_at'] - s.get('t0', 0.0), 2)} s into "
+                     "the stage, 0 safe stops")
     if s["closed_loop"]:
         lines.append(f"- operator resets {s['operator_resets']}; safe stops {s['safe_stops']}"
-                     + (f" ({', '.join(f'{r} x{n}' for r, n in s['safe_stop_reasons'].items())}, first at "
-                        f"{_f(s['safe_stop_times'][0], 2)} s)" if s["safe_stops"] else "")
+                     + (f" ({', '.join(f'{r} x{n}' for r, n in s['safe_stop_reasons'].items())}, the first "
+                        f"{_f(s['safe_stop_times'][0] - s.get('t0', 0.0), 2)} s into the stage)" if s["safe_stops"] else "")
                      + f"; interlock trips {s['interlock_trips']}; ARM reference timeouts {s['arm_command_timeouts']}"
                      + (f"; status gaps {s['status_gaps']}" if s["status_gaps"] else "")
                      + (f"; at the end: {', '.join(sorted(set(s['stops_after_walk'])))}" if s["stops_after_walk"] else ""))

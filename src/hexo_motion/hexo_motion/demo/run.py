@@ -10,12 +10,22 @@
 4. The black-box case: the first new subject walks again with the adapter's interaction-torque
    cost (one executed perturbed rollout per cycle), reported as RMS interaction torque per cycle.
 
+Only what was walked under control is reported (demo.control): the bridge starts stopped and the
+operator step (demo.operator: a signed `hexo-operator reset`, then the ARM's reset) enables the
+drives once references flow; every stage's bag records /hexo/status, /hexo/command_sent and
+/diagnostics. Per stage the report counts safe stops (with reasons), interlock trips, operator
+resets, held and envelope-limited samples, and prints the worst commanded position rate of
+/hexo/reference and /hexo/command_sent next to the joint limits with the number of violations;
+cycles with a held sample or a safe stop are not scored, and a stage with a safe stop is
+reported as "this stage safe-stopped (N times: reasons)" instead of its table rows. Every process
+gets a signing key of this run only ($HEXO_KEY_FILE, a temp file, mode 0600, removed at the end).
+
 Every node is a real process talking over DDS (shared memory only, a domain of this run); the
 simulated exoskeleton speaks CAN to the bridge: SocketCAN vcan0 when the kernel has one, else
 python-can's in-process virtual bus (the simulator and bridge then share a process).
 
-Outputs in --out: bags/, logs/, model.json, fig7_learned_promp.png, fig8_adaptation.png,
-fig9_speed_change.png, results.md, results.json.
+Outputs in --out: bags/, logs/, model.json, hexo_motion.yaml (the joint limits of the run),
+fig7_learned_promp.png, fig8_adaptation.png, fig9_speed_change.png, results.md, results.json.
 """
 from __future__ import annotations
 
@@ -64,8 +74,9 @@ def _progress(label: str, done: float, total: float, width: int = 30) -> None:
 class Walk:
     """One simulated subject walking while a chosen part of the graph runs and is recorded."""
 
-    def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float):
+    def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float, limits=None):
         self.out, self.env, self.bus, self.rate = out, env, bus, rate
+        self.limits = limits if limits is not None else control.load_limits()
         self.sim_time = True     # every node follows the simulator's /clock (see demo.sim_host)
 
     def run(self, name: str, subject: str, seconds: float, seed: int, model: pathlib.Path | None = None,
@@ -117,6 +128,10 @@ class Walk:
         finally:
             for p in reversed(procs):                    # recorder last: it finalises the bag
                 p.stop()
+        try:
+            _say(control.stage_line(name, control.summarize(control.read_control(bag), self.limits)))
+        except Exception as exc:  # noqa: BLE001  (the report says more; a bad bag is named there)
+            _say(f"  {name}: command path not readable from the bag: {exc}")
         return bag
 
 
@@ -531,7 +546,7 @@ def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
     _say(f"Commands are signed with a key of this run only ({key}, mode 0600, removed at the end); joint limits "
          f"from {limits_src} (copied to {out / LIMITS_FILE}). The bridge starts stopped: once references flow, "
          "the operator step enables the drives (signed operator reset, then the ARM's reset).")
-    walk = Walk(out, env, bus, args.rate)
+    walk = Walk(out, env, bus, args.rate, limits)
 
     _say("\n[1/3] Training subjects walk in zero-force mode (recorded to MCAP)")
     train_bags = [walk.run(f"train_{i + 1}", subj, args.train_seconds, args.seed + i)
