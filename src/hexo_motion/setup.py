@@ -21,6 +21,9 @@ setup(
         ("share/" + package_name + "/config/fastdds", sorted(glob.glob(os.path.join(config_dir, "fastdds", "*.xml")))),
         ("share/" + package_name + "/launch", sorted(glob.glob("launch/*.launch.py"))),
     ],
+    # The operator page's files (HTML/JS/CSS, vendored uPlot) are served from the installed package.
+    package_data={"hexo_motion.operator_view": ["static/*.html", "static/*.js", "static/*.css",
+                                                "static/vendor/*"]},
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="HEXO motion team",
@@ -41,6 +44,8 @@ setup(
         "hexo-bag = hexo_motion.offline.cli:bag_main",
         "hexo-learn = hexo_motion.offline.cli:learn_main",
         "hexo-eval = hexo_motion.offline.cli:eval_main",
+        "operator_view = hexo_motion.nodes.operator_view_node:main",
+        "hexo-view = hexo_motion.operator_view.bag_view:main",
         "foxglove_bridge = hexo_motion.nodes.foxglove_bridge_node:main",
         ],
     },
