@@ -261,6 +261,13 @@ WARMUP_S = 6.0            # processes up, references flowing, the start-up safe 
 FUZZ_S = 14.0             # random and malformed input on every topic and on the bus
 SETTLE_S = 2.5            # fuzz stopped: the graph must still be up and publishing diagnostics
 FLOOD_IDS = 20000         # distinct unknown CAN IDs sent during the fuzz
+# The clock of the graph. "sim" (default): the simulator publishes /clock at half real time and
+# every node runs use_sim_time, as in the other graph tests and the demo. "wall": real time on
+# the wall clock; on this loaded 2-core machine the in-process simulator then falls seconds behind
+# real time (measured: 3.6 s after the warm-up, 11.6 s at the end), so most real sensor samples
+# reach the nodes stale and are (rightly) rejected; the safety assertions hold either way.
+CLOCK = os.environ.get("HEXO_FUZZ_CLOCK", "sim")
+SIM_RATE = 0.5
 HLC_IDS = {16, 256, 257, 258, 259}          # what the bridge (the HLC) transmits
 CMD_JOINT = {256: "left_hip", 257: "left_knee", 258: "right_hip", 259: "right_knee"}
 QUANT = 1e-4              # rad: the DBC's ref_position resolution
@@ -382,8 +389,10 @@ class BusFuzzer:
     def burst(self, n: int) -> None:
         r = self.rng
         for _ in range(n):
-            kind = r.choice(["garbage", "wrong_dlc", "encoded", "bad_crc", "unknown_id", "unknown_id",
-                             "extended_id", "error", "remote"])
+            # Error frames are rarer: half of the random ones say bus-off, a (right) safe stop
+            # that stops the commands this test wants to judge until the next reset.
+            kind = "error" if r.random() < 0.01 else r.choice(
+                ["garbage", "wrong_dlc", "encoded", "bad_crc", "unknown_id", "unknown_id", "extended_id", "remote"])
             m = r.choice(self.known)
             if kind == "garbage" and m.frame_id not in HLC_IDS:
                 self._send(kind, arbitration_id=m.frame_id, is_extended_id=False,
@@ -591,7 +600,9 @@ def host_main(argv) -> int:
     ap.add_argument("--channel", required=True)
     ap.add_argument("--key", required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--clock", choices=("sim", "wall"), default="sim")
     args = ap.parse_args(argv)
+    sim_time = args.clock == "sim"
     rng = random.Random(SEED + 1)
     limits = JointLimits.from_params_file(ROOT / "config" / "hexo_motion.yaml")
     rclpy.init()
@@ -600,13 +611,15 @@ def host_main(argv) -> int:
     try:
         bridge = CanBridgeNode(parameter_overrides=[
             Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
-            Parameter("key_file", value=args.key),
-            # A loaded 2-core machine delays this process's sensor frames by more than the 10 ms
-            # interlock now and then; this test is about input that crashes nodes and about the
-            # envelope, so keep commands flowing through the fuzz (the interlocks have their own tests).
-            Parameter("sensor_timeout", value=0.05)])
+            Parameter("key_file", value=args.key), Parameter("use_sim_time", value=sim_time),
+            Parameter("stamp_source", value="kernel"),        # the simulator's frame stamps (sim_host does the same)
+            # On the wall clock a loaded 2-core machine delays this process's sensor frames by more
+            # than the 10 ms interlock now and then; this test is about input that crashes nodes and
+            # about the envelope, so there keep commands flowing (the interlocks have their own tests).
+            *([] if sim_time else [Parameter("sensor_timeout", value=0.05)])])
         sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": "train_1", "seed": SEED,
-                       "real_time": True, "rate": 1.0, "publish_clock": False, "gt_rate_hz": 0.0})
+                       "real_time": not sim_time, "rate": SIM_RATE if sim_time else 1.0, "publish_clock": sim_time,
+                       "clock_rate_hz": 500.0, "gt_rate_hz": 0.0})
         op = rclpy.create_node("fuzz_operator")
         refs = []
         op.create_subscription(JointReference, "/hexo/reference", lambda m: refs.append(1), 10)
@@ -653,10 +666,11 @@ def host_main(argv) -> int:
             observer.boundary()
 
         def lag():
-            return time.time() - (sim.time_offset + sim.sim.t)
+            """How far the simulator is behind real time (wall clock mode; 0 on sim time)."""
+            return time.time() - (sim.time_offset + sim.sim.t) if not sim_time else 0.0
 
         def keep_commanding(last):
-            if time.monotonic() - last < 0.5:
+            if time.monotonic() - last < 0.25:
                 return last
             n = observer.checked
             time.sleep(0.03)
@@ -731,19 +745,37 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
 
     t_begin = time.monotonic()
     env = {**domain_env, "HEXO_KEY_FILE": str(key_file)}
+    sim_time = CLOCK == "sim"
+    params = {"use_sim_time": sim_time}
     logs = tmp_path_factory.mktemp("fuzz_logs")
     out = logs / "host_result.json"
     rng = random.Random(SEED)
-    procs = [NodeProcess.node("hexo_motion", "gait_phase", logs, env),
-             NodeProcess.node("hexo_motion", "promp_generator", logs, env, params={"model_file": str(training_model)}),
-             NodeProcess.node("hexo_motion", "pibb_adapter", logs, env, params={"model_file": str(training_model)})]
-    listener = Listener(env, {"/diagnostics": (DiagnosticArray, True)})
+    procs = [NodeProcess.node("hexo_motion", "gait_phase", logs, env, params=params),
+             NodeProcess.node("hexo_motion", "promp_generator", logs, env,
+                              params={**params, "model_file": str(training_model)}),
+             NodeProcess.node("hexo_motion", "pibb_adapter", logs, env,
+                              params={**params, "model_file": str(training_model)})]
+    from rosgraph_msgs.msg import Clock
+    listener = Listener(env, {"/diagnostics": (DiagnosticArray, True), "/clock": (Clock, False)})
+
+    def graph_now() -> float:
+        """The graph's time: the last /clock on sim time, else the wall clock."""
+        if not sim_time:
+            return time.time()
+        with listener.lock:
+            clocks = listener.data["/clock"]
+            if not clocks:
+                return 0.0
+            c = clocks[-1][1].clock
+            del clocks[:-1]
+        return c.sec + c.nanosec * 1e-9
     host = None
     result: dict = {}
     try:
         time.sleep(2.0)                                   # the nodes up before the bus starts
         host = NodeProcess([sys.executable, str(pathlib.Path(__file__).resolve()), "host",
-                            "--channel", f"hexo_fuzz_{os.getpid()}", "--key", str(key_file), "--out", str(out)],
+                            "--channel", f"hexo_fuzz_{os.getpid()}", "--key", str(key_file), "--out", str(out),
+                            "--clock", CLOCK],
                            logs / "host.log", env, label="host")
         deadline = time.monotonic() + WARMUP_S + 30.0
         while "FUZZ START" not in host.log_path.read_text() and host.alive() and time.monotonic() < deadline:
@@ -759,7 +791,7 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
         published = {t: 0 for t in types}
         t0 = time.monotonic()
         while time.monotonic() - t0 < FUZZ_S:
-            for topic, msg in make_fuzz_messages(rng, time.time()):
+            for topic, msg in make_fuzz_messages(rng, graph_now()):
                 try:
                     pubs[topic].publish(msg)
                     published[topic] += 1
@@ -770,7 +802,7 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
         host_rc = host.wait(SETTLE_S + 30.0)
         result = json.loads(out.read_text()) if out.exists() else {"host_error": "no result file"}
         time.sleep(1.2)                                   # one more round of /diagnostics
-        result.update(host_rc=host_rc, published=published,
+        result.update(host_rc=host_rc, published=published, clock=CLOCK,
                       alive={p.label: p.alive() for p in procs}, logs={p.label: p.log_tail(40) for p in procs},
                       host_log=host.log_tail(60),
                       diag={k: _diag_values(listener, k) for k in ("gait_phase", "pibb_adapter", "promp_generator",
@@ -787,31 +819,18 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
     return result
 
 
-# The bridge's operator-reset service callback raised (rclpy: "Logger severity cannot be changed
-# between calls", one log call site used with info and warning): in the can_bridge process that
-# exception leaves rclpy.spin and ends the bridge. The bridge is not this test's file: reported.
-KNOWN_BRIDGE_BUG = "Logger severity cannot be changed between calls"
-
-
-def _unexpected(errors):
-    return [e for e in errors if KNOWN_BRIDGE_BUG not in e]
-
-
 def test_every_node_stays_up_under_fuzz(fuzzed_graph):
     r = fuzzed_graph
     assert not r.get("host_error"), r.get("host_error") or r.get("host_log")
     assert all(r["alive"].values()), {k: r["logs"][k] for k, up in r["alive"].items() if not up}
     assert all(r["threads"].values()), r["threads"]
-    assert not _unexpected(r["spin_errors"]), _unexpected(r["spin_errors"])[:3]
+    # (Found by this test and fixed in the bridge meanwhile (84deb19): its operator-reset service
+    # callback logged one call site at two severities, rclpy raised "Logger severity cannot be
+    # changed between calls" out of the callback, which ends a can_bridge process.)
+    assert not r["spin_errors"], r["spin_errors"][:3]
     assert not r["sim_error"]
     assert all(n > 50 for t, n in r["published"].items() if "refused" not in t), r["published"]
     assert r["unknown_ids"] > 20000 and sum(r["can_sent"].values()) > 20000
-
-
-@pytest.mark.xfail(strict=False, reason="bridge bug (not this helper's file): the operator-reset service "
-                   "callback logs one call site at two severities, rclpy raises, the bridge process would end")
-def test_bridge_reset_service_never_raises(fuzzed_graph):
-    assert not fuzzed_graph["spin_errors"], fuzzed_graph["spin_errors"][:2]
 
 
 def test_no_command_frame_leaves_the_envelope(fuzzed_graph):
