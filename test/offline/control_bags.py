@@ -192,7 +192,7 @@ def write(stage: Stage, path) -> "pathlib.Path":  # noqa: F821
     end.header.stamp = stamp(s.end + 0.05)
     out.append((s.end + 0.05, "/hexo/status", end, len(t_st) + 1))
     diag = DiagnosticArray(status=[DiagnosticStatus(name="hexo_can_bridge: commands", values=[
-        KeyValue(key="safe_stops", value=str(len(s.stops)))])])
+        KeyValue(key="safe_stop_trips", value=str(len(s.stops)))])])
     diag.header.stamp = stamp(s.end)
     out.append((s.end, "/diagnostics", diag, 1))
 

@@ -189,3 +189,12 @@ def test_the_first_stop_time_and_a_status_gap_are_reported(tmp_path):
     assert all(c.startswith("safe stop (TRACKING_ERROR)") for c in s["cycles"][1:])
     assert control.refusal(s) == "this stage safe-stopped (1 time: TRACKING_ERROR)"
     assert math.isfinite(s["drives_enabled_at"])
+
+
+def test_the_nodes_own_counters_are_shown_when_nonzero(demo_run):
+    _, _, text = demo_run
+    assert "the nodes' own counters (last /diagnostics): hexo_can_bridge: commands: safe_stop_trips=1" in \
+        _section(text, "test_2_new_older_unstable")
+    assert "own counters" not in _section(text, "test_1_new_short_light")
+    assert control.node_counters({"x": {"trips_SENSOR_STALE": "2", "timeout_ms": "100.0", "state": "SAFE_STOP",
+                                        "invalid_references": "0"}}) == "x: trips_SENSOR_STALE=2"

@@ -295,6 +295,28 @@ def motion_rows(summary: dict) -> list[str]:
     return rows
 
 
+COUNTER_WORDS = ("trip", "reset", "invalid", "unauth", "reject", "limited", "hold", "stale", "jump", "fail")
+
+
+def node_counters(diagnostics: dict) -> str:
+    """The nodes' own nonzero safety counters from their last /diagnostics, e.g.
+    'hexo_can_bridge: commands: trips_REFERENCE_TIMEOUT=4, operator_resets=1'; '' when none."""
+    parts = []
+    for name, values in sorted(diagnostics.items()):
+        kv = []
+        for k, v in values.items():
+            if not any(w in k for w in COUNTER_WORDS):
+                continue
+            try:
+                if float(v) != 0:
+                    kv.append(f"{k}={v}")
+            except ValueError:
+                continue
+        if kv:
+            parts.append(f"{name}: {', '.join(kv)}")
+    return "; ".join(parts)
+
+
 def stage_line(name: str, summary: dict) -> str:
     """One line per stage, printed as soon as it has walked."""
     s = summary
@@ -332,6 +354,9 @@ def format_stage(name: str, summary: dict) -> str:
                      f"bridge {s['bridge_limited']} of {s['commands']} ticks")
     if "cycles" in s:
         lines.append(f"- cycles scored: {excluded_text(s['cycles'])}")
+    counters = node_counters(s.get("diagnostics", {}))
+    if counters:
+        lines.append(f"- the nodes' own counters (last /diagnostics): {counters}")
     if s["closed_loop"]:
         lines += ["", "| commanded position | samples | worst abs(dq)/dt / limit (rad/s) | "
                       "worst abs(d2q)/dt^2 / limit (rad/s^2) | violations |", "|---|---|---|---|---|"]
