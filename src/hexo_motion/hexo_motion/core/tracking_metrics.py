@@ -154,7 +154,7 @@ def drive_episodes(t, off, reason, walk_end: float = math.inf, status_gap: float
         return out
     first = int(on[0])
     out["enabled_at"] = float(t[first])
-    out["resets"] = 1
+    out["resets"] = int(first > 0)          # a stream that starts ON saw no reset
     out["intervals"].append((-math.inf, float(t[first]), "before the drives were enabled"))
     i = first
     while i + 1 < t.size:
