@@ -75,7 +75,8 @@ def adapter(training_model, key_file):
     node = PibbAdapterNode(context=ctx, parameter_overrides=[
         Parameter("use_sim_time", value=True), Parameter("model_file", value=str(training_model)),
         Parameter("key_file", value=str(key_file)), Parameter("num_rollouts", value=10),
-        Parameter("iterations_per_cycle", value=2), Parameter("target_memory", value=0.0)])
+        Parameter("iterations_per_cycle", value=2), Parameter("target_memory", value=0.0),
+        Parameter("max_age", value=1.0), Parameter("max_event_age", value=3.0)])
     node.pub_w, node.pub_report, node.pub_diag = _Capture(), _Capture(), _Capture()
     yield node
     node.destroy_node()
@@ -143,6 +144,20 @@ def test_adapter_refuses_to_start_without_a_key(training_model, tmp_path):
                 Parameter("key_file", value=str(tmp_path / "absent.key"))])
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_adapter_process_without_a_key_exits_with_the_key_error(domain_env, training_model, tmp_path):
+    from hexo_motion.demo.processes import NodeProcess
+    env = {k: v for k, v in domain_env.items() if k != "HEXO_KEY_FILE"}
+    proc = NodeProcess.node("hexo_motion", "pibb_adapter", tmp_path, env, params={
+        "model_file": str(training_model), "key_file": str(tmp_path / "absent.key")})
+    try:
+        code = proc.wait(60)
+    finally:
+        proc.stop()
+    text = proc.log_path.read_text()
+    assert code == 2, text
+    assert "key_file" in text and "absent.key" in text and "hexo-keygen" in text, text
 
 
 def test_backward_time_jump_drops_the_partial_cycle_and_pending_strikes(adapter):

@@ -115,7 +115,7 @@ def phase_node():
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     node = GaitPhaseNode(context=ctx, parameter_overrides=[
-        Parameter("use_sim_time", value=True), Parameter("body_weight", value=750.0),
+        Parameter("use_sim_time", value=True), Parameter("body_weight", value=750.0), Parameter("max_age", value=1.0),
         Parameter("left_gyro_topic", value="/test/left_gyro")])
     node.pub_phase, node.pub_event, node.pub_diag = _Capture(), _Capture(), _Capture()
     yield node

@@ -13,7 +13,8 @@ and phase rate, re-anchored at each accepted heel strike, never running backward
 No input crashes the node: every sample is checked before it reaches the detectors and refused
 inputs are counted per reason (``rejected.<reason>`` in /diagnostics, throttled log):
   stamps (core.gait_phase.StampGate, on the node's clock): zero_stamp, no_clock, future_stamp
-  (more than `future_tolerance` s ahead), stale_stamp (older than `max_age` s), out_of_order;
+  (more than `future_tolerance` s ahead), stale_stamp (older than `max_age` s: a replayed or dead
+  source; late samples of an overloaded bridge still carry a true phase), out_of_order;
   shoe loads: non_finite_force, force_out_of_range ([`min_force`, `max_force`] N);
   gyroscope: non_finite_gyro, gyro_out_of_range (|rate| > `max_gyro` rad/s);
   bug: an exception that escaped the checks (the message is dropped, the node goes on).
@@ -66,7 +67,7 @@ class GaitPhaseNode(Node):
             ("gyro_sign", 1.0),
             ("stale_timeout", 0.1),
             ("future_tolerance", 0.05),
-            ("max_age", 1.0),
+            ("max_age", 5.0),
             ("jump_back", 0.5),
             ("min_force", -50.0),
             ("max_force", 5000.0),

@@ -24,7 +24,8 @@ No input crashes the node; refused inputs are counted per reason (``rejected.<re
   and in the black-box mode non_finite_effort, effort_out_of_range (`max_effort`);
   stamps of joint states and heel strikes (core.gait_phase.StampGate, on the node's clock):
   zero_stamp, no_clock, future_stamp (> `future_tolerance` s ahead), stale_stamp (joint states
-  older than `max_age` s, heel strikes older than `max_event_age` s), out_of_order;
+  older than `max_age` s, heel strikes older than `max_event_age` s: a replayed or dead source;
+  a cycle is processed as a whole, so samples that arrive late are still good), out_of_order;
   gait events: unknown_leg, unknown_event_type; pending_overflow (more than `max_pending` heel
   strikes waiting for joint data: the oldest is dropped); bug (an exception that escaped the
   checks: the input is dropped, the node goes on).
@@ -47,6 +48,8 @@ from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hexo_common.ros_signing import sign_message, signer_from_node
+from hexo_common.signing import LINK_ADAPTER
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -130,8 +133,8 @@ class PibbAdapterNode(Node):
             ("torque.reuse", 12),
             ("torque.credit", "per_basis"),
             ("future_tolerance", 0.05),
-            ("max_age", 1.0),
-            ("max_event_age", 3.0),
+            ("max_age", 5.0),
+            ("max_event_age", 5.0),
             ("jump_back", 0.5),
             ("max_position", 3.2),
             ("max_effort", 500.0),
@@ -143,8 +146,6 @@ class PibbAdapterNode(Node):
         if par["cost_mode"] not in ("tracking", "interaction_torque"):
             raise ValueError(f"cost_mode must be 'tracking' or 'interaction_torque', got {par['cost_mode']!r}")
         # The key first: without it nothing this node publishes would be accepted.
-        from hexo_common.ros_signing import signer_from_node
-        from hexo_common.signing import LINK_ADAPTER
         self.signer = signer_from_node(self, LINK_ADAPTER)          # raises SigningKeyError (a ValueError)
         self.par = par
         self.model = promp_io.load(par["model_file"])
@@ -365,8 +366,7 @@ class PibbAdapterNode(Node):
         msg.mean = np.asarray(weights, dtype=float).tolist()
         msg.update_count = self.active[leg].updates
         msg.version = self.version
-        from hexo_common.ros_signing import sign_message
-        self.pub_w.publish(sign_message(self.signer, msg))
+        self.pub_w.publish(sign_message(self.signer, msg))        # sign after the last change
 
     def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust):
         r = AdaptationReport()
