@@ -147,7 +147,7 @@ class Listener:
                     if not self.ctx.ok():
                         return
                     raise
-            time.sleep(0.02)
+            time.sleep(max(0.02, 0.005 * vcanutil.timeout_scale()))
 
     def call(self, client, request, timeout: float):
         if not client.wait_for_service(timeout_sec=timeout):
@@ -369,6 +369,9 @@ def rig(vcan_channel, tmp_path_factory):
                                "-p", f"watchdog_timeout:={wd}", "-p", f"sensor_timeout:={max(0.05, 0.05 * s)}",
                                "-p", f"reference_max_age:={max(0.5, 0.5 * s)}",
                                "-p", f"reference_future_tolerance:={max(0.1, 0.1 * s)}",
+                               # signature timestamps are wall clock: the VM may take seconds per message
+                               "-p", f"signature_max_age:={max(1.0, 1.0 * s)}",
+                               "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}",
                                # zero-force mode: the joints follow the wearer, not these references
                                "-p", "tracking_error_max:=3.0"])
     procs.start("sim", ["sim", "--interface", "socketcan", "--channel", vcan_channel, "--subject", "normative",

@@ -55,7 +55,10 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     # the reference, so the tracking-error interlock is out of this test (it has its own).
     spawn(["can_bridge", *_ros({**sim_time, "interface": "socketcan", "channel": vcan_channel,
                                 "sensor_timeout": 0.05, "tracking_error_max": 3.0,
-                                "reference_future_tolerance": 0.1})], name="can_bridge")
+                                "reference_future_tolerance": 0.1,
+                                # signature timestamps are wall clock: the VM may take seconds per message
+                                "signature_max_age": max(1.0, scale), "signature_future_tolerance": max(0.5, 0.5 * scale)})],
+          name="can_bridge")
     spawn(["gait_phase", *_ros(sim_time)], name="gait_phase")
     spawn(["promp_generator", *_ros({**sim_time, "model_file": str(model), "stale_timeout": 0.1})],
           name="promp_generator")

@@ -172,7 +172,7 @@ class Operator:
                 if not self.ctx.ok():
                     return
                 raise
-            time.sleep(0.01)
+            time.sleep(max(0.01, 0.004 * vcanutil.timeout_scale()))  # what the slow VM's bridge can take
 
     def reset(self, timeout=None):
         from hexo_common.ros_signing import sign_message
@@ -205,7 +205,9 @@ def rig(vcan_channel, tmp_path_factory):
          "-p", f"key_file:={key}", "-p", f"sensor_timeout:={0.05 * s}", "-p", f"watchdog_timeout:={0.3 * s}",
          "-p", f"reference_max_age:={1.0 * s}", "-p", f"reference_future_tolerance:={0.2 * s}",
          "-p", "tracking_error_max:=0.3", "-p", f"tracking_error_time:={0.2 * s}",
-         "-p", "reopen_backoff_max:=0.2"],
+         "-p", "reopen_backoff_max:=0.2",
+         # signature timestamps are wall clock: in the VM a message may take seconds to be handled
+         "-p", f"signature_max_age:={max(1.0, 1.0 * s)}", "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}"],
         stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ), start_new_session=True)
     protocol = Protocol.load()
     exo = Exo(vcan_channel, protocol)

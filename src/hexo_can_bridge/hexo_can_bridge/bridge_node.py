@@ -381,7 +381,11 @@ def main(args=None) -> int:
         except (SigningKeyError, JointLimitsError, MappingError, ValueError) as err:
             print(f"[can_bridge] error: {err}", file=sys.stderr, flush=True)
             return 2
-        rclpy.spin(node)
+        try:
+            rclpy.spin(node)
+        except RuntimeError:
+            if rclpy.ok():
+                raise  # (a take interrupted by the shutdown signal is not an error)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
