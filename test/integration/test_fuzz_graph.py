@@ -115,6 +115,34 @@ def _walk(node, t0, t1, strikes=(), rate=200.0):
             node.on_event(_strike(due.pop(0)))
 
 
+def test_input_guard_counts_a_bug_and_never_raises():
+    """The last resort: an exception escaping a callback is counted as `bug` and logged, even
+    right after a reject was logged (one rclpy call site per severity), and the signature stays
+    (rclpy passes MessageInfo by it)."""
+    import inspect
+    import rclpy
+    from hexo_motion.nodes.input_guard import InputGuard
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("guard_test", context=ctx)
+    try:
+        guard = InputGuard(node)
+        guard.reject("zero_stamp", "detail")
+
+        def callback(msg, info):
+            raise ZeroDivisionError("boom")
+        wrapped = guard.wrap(callback)
+        assert list(inspect.signature(wrapped).parameters) == ["msg", "info"]
+        for _ in range(3):
+            assert wrapped(1, 2) is None
+        assert guard.rejected == {"zero_stamp": 1, "bug": 3}
+        v = guard.values()
+        assert v["rejected"] == 4 and v["rejected.bug"] == 3 and "ZeroDivisionError" in v["last_reject"]
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
 def test_adapter_updates_on_each_cycle_and_signs_the_weights(adapter, key_file):
     from hexo_common.ros_signing import MessageVerifier
     from hexo_common.signing import LINK_ADAPTER, Verifier, load_key

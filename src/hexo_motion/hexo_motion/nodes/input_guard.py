@@ -48,7 +48,15 @@ class InputGuard:
         if now - self._logged.get(key, -1e9) < self.throttle_s:
             return
         self._logged[key] = now
-        getattr(self.node.get_logger(), level)(text)
+        # One call site per severity: rclpy raises "Logger severity cannot be changed between
+        # calls" when one line logs at two levels (that exception would escape wrap()).
+        try:
+            if level == "error":
+                self.node.get_logger().error(text)
+            else:
+                self.node.get_logger().warning(text)
+        except Exception:  # a logger that fails (shutdown) must not turn a reject into a crash
+            pass
 
     def wrap(self, callback: Callable, what: str = "") -> Callable:
         """`callback` that never raises: an escaped exception is counted as `bug` and logged."""
