@@ -177,3 +177,12 @@ def test_select_joint_sample_rejects(names, pos, eff, need, reason):
 def test_select_joint_sample_tracking_mode_ignores_bad_efforts():
     pos, eff = select_joint_sample(JOINTS4, [0.0] * 4, [np.nan, np.inf, 1e9, 1.0], JOINTS4)
     assert np.isnan(eff[0]) and np.isnan(eff[1]) and eff[3] == 1.0
+
+
+def test_select_joint_sample_is_linear_in_the_number_of_names():
+    """100k names (duplicated) are refused after one linear pass (an O(n^2) count took minutes;
+    no timed assertion here: a regression shows as this test hanging)."""
+    names = JOINTS4 * 25_000 + ["x" * 1000]
+    with pytest.raises(SampleRejected) as err:
+        select_joint_sample(names, [0.0] * len(names), [], JOINTS4)
+    assert err.value.reason == "duplicate_joint" and len(str(err.value)) < 400

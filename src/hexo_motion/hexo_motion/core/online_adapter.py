@@ -69,6 +69,7 @@ import json
 import os
 import tempfile
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -378,12 +379,14 @@ def select_joint_sample(names, position, effort, joints, *, max_position: float 
     `max_effort` Nm only when `need_effort` (the black-box mode learns from them); otherwise a
     missing or non-finite effort becomes NaN (not used)."""
     names = [str(n) for n in names]
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise SampleRejected("duplicate_joint", f"joint names repeated: {dup}")
-    unknown = [n for n in names if n not in joints]
+    if len(set(names)) != len(names):               # (linear: a huge name list must not stall the node)
+        dup = sorted(n for n, k in Counter(names).items() if k > 1)
+        raise SampleRejected("duplicate_joint", f"joint names repeated: {[d[:40] for d in dup[:4]]}")
+    known = set(joints)
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise SampleRejected("unknown_joint", f"unknown joints {unknown[:4]} (expected {list(joints)})")
+        raise SampleRejected("unknown_joint", f"unknown joints {[u[:40] for u in unknown[:4]]} "
+                                              f"(expected {list(joints)})")
     missing = [j for j in joints if j not in names]
     if missing:
         raise SampleRejected("missing_joint", f"joints {missing} missing from {names}")
