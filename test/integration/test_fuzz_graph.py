@@ -520,6 +520,8 @@ def _rand_stamp(r: random.Random, now: float):
 
 
 def _rand_names(r: random.Random):
+    if r.random() < 0.01:                          # a huge list (a quadratic check would stall a node)
+        return JOINTS * 5000
     pool = JOINTS + ["left_ankle", "", "LEFT_HIP", "x" * 300, "right_knee\x00"]
     k = r.choice([0, 3, 4, 4, 4, 5, 8])
     if r.random() < 0.5:
