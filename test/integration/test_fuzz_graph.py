@@ -214,6 +214,17 @@ def test_joint_stamp_going_back_without_a_clock_jump_also_resets(adapter):
     assert node.buffers["left"].last_strike is None
 
 
+def test_clock_going_back_without_a_jump_callback_also_resets(adapter):
+    node = adapter
+    node._jump_handle.unregister()
+    _walk(node, 1.0, 2.0, strikes=[1.2])
+    _set_clock(node, 1.5)                                # the clock stepped back 0.5 s, no callback
+    assert node.counters["time_jumps"] == 0
+    node.on_joints(_joint_state(1.45))
+    assert node.counters["time_jumps"] == 1 and "before the last joint sample" in node.last_jump
+    assert node.buffers["left"].last_strike is None and list(node.buffers["left"].times) == [1.45]
+
+
 @pytest.mark.parametrize("change, reason", [
     (dict(position=[]), "length_mismatch"),
     (dict(names=JOINTS[:3], position=[0.0] * 3, effort=[]), "missing_joint"),

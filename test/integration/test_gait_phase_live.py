@@ -266,3 +266,17 @@ def test_arbitrary_shoe_messages_never_raise_and_never_give_a_bogus_valid_phase(
         if m.valid:
             assert 0.0 <= m.phase < 1.0 and math.isfinite(m.phase_rate) and m.cycle_duration > 0
     assert node.guard.rejected.get("bug", 0) == 0
+
+
+def test_clock_going_back_without_a_jump_callback_resets_too(phase_node):
+    """A wall clock stepped back (no rclpy jump callback fires): the watchdog sees the node's
+    clock before the last input's arrival and resets the same way."""
+    node = phase_node
+    node._jump_handle.unregister()
+    _walk(node, 1.0, 6.0)
+    assert _phases(node)[-1].valid
+    _set_clock(node, 2.0)
+    assert node.counters["time_jumps"] == 0             # no callback any more
+    node.on_watch()
+    assert node.counters["time_jumps"] == 1 and "before the last input" in node.last_jump
+    assert not _phases(node)[-1].valid
