@@ -4,10 +4,14 @@
 (tools/install_system_packages.sh installs them; `make test` runs it). Never downloads a browser."""
 from __future__ import annotations
 
+import os
+import pathlib
 import shutil
 import warnings
 
 import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -37,3 +41,17 @@ def chrome(profile_dir):
         opts.add_argument(flag)
     opts.add_argument(f"--user-data-dir={profile_dir}")
     return webdriver.Chrome(service=Service(executable_path=driver), options=opts)
+
+
+def save_screenshot(driver, path: pathlib.Path, docs_name: str | None = None) -> pathlib.Path:
+    """Save a PNG of the page at `path`; with HEXO_UPDATE_DOCS_IMG=1 also a small copy in docs/img/."""
+    driver.save_screenshot(str(path))
+    assert path.stat().st_size > 10_000, f"screenshot {path} is suspiciously small"
+    if docs_name and os.environ.get("HEXO_UPDATE_DOCS_IMG") == "1":
+        from PIL import Image
+        img = Image.open(path).convert("RGB")
+        img = img.resize((img.width * 2 // 3, img.height * 2 // 3), Image.LANCZOS)
+        out = REPO / "docs" / "img" / docs_name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        img.quantize(colors=96, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
+    return path

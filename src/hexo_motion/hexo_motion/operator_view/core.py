@@ -264,7 +264,7 @@ class ViewCore:
         if s.pending is not None and not s.adopted_early and z <= ADOPT_WINDOW:
             self._adopt(leg)
             s.adopted_early = True
-        if not s.strip or t - s.strip[-1][0] >= self.strip_dt or t < s.strip[-1][0]:
+        if not s.strip or t - s.strip[-1][0] >= 0.999 * self.strip_dt or t < s.strip[-1][0]:
             if s.strip and t < s.strip[-1][0]:
                 s.strip.clear()          # time went back (a new run, a bag seek): start the strip again
             s.strip.append((t, z if s.valid else math.nan))
@@ -284,11 +284,16 @@ class ViewCore:
             st.measured, st.reference = np.full(self.bins, np.nan), np.full(self.bins, np.nan)
             st.sigma = np.full(self.bins, np.nan)
 
-    def _bin(self, leg: str):
+    def _bin(self, leg: str, t: float):
+        """The phase bin of `leg` at `t`: the latest phase advanced by its rate since it arrived
+        (phase messages may come less often than joint samples), held below the cycle's end."""
         s = self.legs.get(leg)
         if s is None or s.samples == 0:
             return None
-        return min(int(s.phase * self.bins), self.bins - 1)
+        z = s.phase
+        if t > s.t and s.rate > 0 and math.isfinite(s.rate):
+            z = min(z + s.rate * min(t - s.t, 0.2), 1.0 - 1e-9)
+        return min(int(z * self.bins), self.bins - 1)
 
     def on_joint_state(self, msg, t: float) -> bool:
         names, pos = list(msg.name), list(msg.position)
@@ -303,7 +308,7 @@ class ViewCore:
                 self.rejected["joint_state_not_finite"] += 1
                 continue
             st.last_measured = float(q)
-            b = self._bin(st.leg)
+            b = self._bin(st.leg, t)
             if b is not None:
                 st.measured[b] = q
                 st.measured_count += 1
@@ -330,7 +335,7 @@ class ViewCore:
             st.last_reference = float(q)
             sg = float(sig[i]) if sig and _finite(sig[i]) and sig[i] >= 0 else math.nan
             st.last_sigma = sg
-            b = self._bin(st.leg)
+            b = self._bin(st.leg, t)
             if b is not None:
                 st.reference[b] = q
                 st.sigma[b] = sg
@@ -556,6 +561,7 @@ class ViewCore:
                          "band_lo": _series(lo), "band_hi": _series(hi), "band_source": src,
                          "measured_points": int(np.count_nonzero(np.isfinite(st.measured))),
                          "reference_points": int(np.count_nonzero(np.isfinite(st.reference))),
+                         "measured_prev_points": int(np.count_nonzero(np.isfinite(st.measured_prev))),
                          "measured_count": st.measured_count, "reference_count": st.reference_count,
                          "last_measured": _num(st.last_measured), "last_reference": _num(st.last_reference),
                          "last_sigma": _num(st.last_sigma),

@@ -79,6 +79,7 @@ class ViewServer:
         self.pushes = 0
         self.push_errors = 0
         self.last_push_size = 0
+        self.encode_ms = 0.0
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -181,7 +182,13 @@ class ViewServer:
                                   "reset": self.reset_fn is not None})
 
     def _encode(self) -> str:
-        return json.dumps(self.snapshot_fn(), allow_nan=False, separators=(",", ":"))
+        t0 = time.perf_counter()
+        snap = self.snapshot_fn()
+        snap["server"] = {"pushes": self.pushes, "clients": len(self._clients), "rate": self.rate,
+                          "encode_ms": round(self.encode_ms, 2), "sent_at": time.time()}
+        text = json.dumps(snap, allow_nan=False, separators=(",", ":"))
+        self.encode_ms = 1000.0 * (time.perf_counter() - t0)
+        return text
 
     async def _state(self, request):
         return web.Response(text=self._encode(), content_type="application/json")

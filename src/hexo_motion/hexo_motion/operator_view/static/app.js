@@ -23,6 +23,13 @@
   const fmt = (v, d = 3) => (v === null || v === undefined) ? "–" : Number(v).toFixed(d);
   const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
 
+  // ROS time: an epoch time as UTC clock time, a simulation's small time as seconds
+  function clockText(t) {
+    if (t === null || t === undefined) return "";
+    if (t > 1e9) return new Date(t * 1000).toISOString().substring(11, 22) + " UTC";
+    return `t = ${fmt(t, 2)} s`;
+  }
+
   function width(el) { return Math.max(260, el.clientWidth - 4); }
 
   // ---------------------------------------------------------------- charts
@@ -68,7 +75,7 @@
   function convergenceChart(el) {
     const opts = {
       width: width(el), height: 200, scales: { x: { time: false } },
-      axes: [{ label: "update" }, { label: "R (rad)", size: 60 }],
+      axes: [{ label: "update", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000] }, { label: "R (rad)", size: 60 }],
       series: [{},
         { label: "left before", stroke: "rgba(22,163,74,.45)", width: 1, spanGaps: true },
         { label: "left after", stroke: "#16a34a", width: 2, spanGaps: true },
@@ -129,8 +136,10 @@
       .map((d) => `<li><b>${esc(d.level)}</b> ${esc(d.name)}: ${esc(d.message)}</li>`).join("");
     const live = S.session && S.session.kind === "live";
     $("reset-button").disabled = !live || S.reset.pending;
-    $("reset-note").textContent = !live ? "recording: no reset" :
-      (s.reset.available ? "signed operator reset (asks for confirmation)" : "reset unavailable: " + s.reset.why_not);
+    const note = $("reset-note"), why = s.reset.why_not || "";
+    note.textContent = !live ? "recording: no reset" :
+      (s.reset.available ? "signed operator reset (asks for confirmation)" : "reset unavailable: " + why.split(": ")[0]);
+    note.title = why;
     if (s.reset.last && !S.reset.result) showResetResult(s.reset.last.ok, s.reset.last.message, null);
   }
 
@@ -160,6 +169,7 @@
       const J = st.joints[name], u = charts.joints[name];
       u.setData([st.x, J.band_lo, J.band_hi, J.band_mean, J.reference, J.measured, J.measured_prev]);
       S.counts.joints[name] = { measured: J.measured_points, reference: J.reference_points,
+        previous: J.measured_prev_points, measured_total: J.measured_count, reference_total: J.reference_count,
         band: J.band_lo.filter((v) => v !== null).length, band_source: J.band_source };
     }
   }
@@ -192,15 +202,30 @@
     if (document.activeElement !== sel) sel.value = String(b.rate);
   }
 
+  // The safety banner is updated on every snapshot, at once; the plots are drawn once per animation
+  // frame from the latest snapshot only, so a slow machine skips frames instead of queueing them
+  // (a queue would delay the safety state too).
+  let pending = null, scheduled = false;
+  function draw() {
+    scheduled = false;
+    const st = pending; pending = null;
+    if (!st) return;
+    try {
+      renderLegs(st); renderJoints(st); renderAdaptation(st); renderBag(st);
+      $("clock").textContent = st.kind === "bag" ? clockText(st.t) + " (recorded)" : clockText(st.t);
+      S.renders++;
+    } catch (e) { S.errors.push(String(e)); if (S.errors.length > 20) S.errors.shift(); }
+  }
   function render(st) {
     if (!S.last) setup(st);
     S.last = st;
-    renderSafety(st.safety);          // first: the safety state must not wait for the plots
-    try {
-      renderLegs(st); renderJoints(st); renderAdaptation(st); renderBag(st);
-      $("clock").textContent = st.kind === "bag" ? "bag" : `t = ${fmt(st.t, 2)} s`;
-      S.renders++;
-    } catch (e) { S.errors.push(String(e)); if (S.errors.length > 20) S.errors.shift(); }
+    try { renderSafety(st.safety); } catch (e) { S.errors.push(String(e)); }
+    pending = st;
+    if (!scheduled) {
+      scheduled = true;
+      requestAnimationFrame(draw);
+      setTimeout(() => { if (scheduled) draw(); }, 250);   // a hidden tab gets no animation frames
+    }
   }
 
   // ---------------------------------------------------------------- transport

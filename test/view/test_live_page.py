@@ -1,0 +1,248 @@
+"""The live operator page in headless Chromium during a closed-loop run.
+
+The graph of test/integration (sim + bridge on the in-process bus, gait phase, ProMP generator,
+PI^BB adapter, each a process over DDS) with the drives enabled the way the demo's operator does
+it (hexo_motion.demo.operator: a signed reset), plus the operator_view node started WITHOUT a
+command key. The page must (1) receive data for all four joints, both legs' phase and the
+adaptation; (2) show SAFE STOP within 200 ms of the /hexo/status message that reports the bridge's
+safe stop (caused by killing the generator: no references -> REFERENCE_TIMEOUT); (3) refuse the
+reset button, with the reason, because this view has no key. Screenshots go to the pytest tmp dir
+(and, with HEXO_UPDATE_DOCS_IMG=1, docs/img/operator_view.png).
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import pytest
+
+from view_browser import chrome, save_screenshot
+
+pytestmark = pytest.mark.ros
+
+ALL = ["left_hip", "left_knee", "right_hip", "right_knee"]
+
+
+def stopped(msg) -> bool:
+    """The safe-stop predicate, independent of the view's code: bridge safe stop or ARM SAFE_STOP/FAULT."""
+    return bool(msg.safe_stop_active) or int(msg.mode) in (3, 4)
+
+
+class StatusListener:
+    """/hexo/status in a thread of its own rclpy context; keeps (time.time() at arrival, msg)."""
+
+    def __init__(self, env):
+        import rclpy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from hexo_msgs.msg import ExoStatus
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        self.rclpy = rclpy
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("view_test_status", context=self.ctx)
+        self.got, self.lock = [], threading.Lock()
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(ExoStatus, "/hexo/status", self._keep, qos)
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _keep(self, msg):
+        now = time.time()
+        with self.lock:
+            self.got.append((now, msg))
+
+    def _spin(self):
+        while self.running and self.ctx.ok():
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def since(self, t):
+        with self.lock:
+            return [(a, m) for a, m in self.got if a >= t]
+
+    def close(self):
+        self.running = False
+        self.thread.join(2.0)
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.ctx)
+
+
+def js(driver, expr):
+    return driver.execute_script(f"return {expr};")
+
+
+def wait_js(driver, expr, timeout, what, poll=0.2):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if js(driver, expr):
+            return
+        time.sleep(poll)
+    import subprocess
+    top = subprocess.run(["ps", "-eo", "pid,pcpu,etime,args", "--sort=-pcpu"], capture_output=True, text=True).stdout
+    print("\n".join(line[:160] for line in top.splitlines()[:15]))
+    raise AssertionError(f"the page did not show {what} within {timeout:.0f} s; hexoState: "
+                         f"{json.dumps(js(driver, '{counts: hexoState.counts, safety: hexoState.safety, messages: hexoState.messages, errors: hexoState.errors}'))[:1500]}")
+
+
+def active_for(driver, seconds: float) -> bool:
+    """True when the page shows ACTIVE now and through the next `seconds`."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if js(driver, "hexoState.safety.state") != "ACTIVE":
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model, tmp_path):
+    from hexo_motion.demo.processes import NodeProcess, wait_for
+    from integration.conftest import start
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    url_file = tmp_path / "view_url"
+    # The view WITHOUT a key: no HEXO_KEY_FILE and a HOME without ~/.config/hexo/command.key.
+    env_nokey = {k: v for k, v in view_env.items() if k != "HEXO_KEY_FILE"}
+    (tmp_path / "home").mkdir()
+    env_nokey["HOME"] = str(tmp_path / "home")
+    env_nokey["ROS_LOG_DIR"] = str(logs / "ros")
+    procs = {"view": start(env_nokey, logs, "hexo_motion", "operator_view",
+                           {"port": 0, "url_file": str(url_file), "model_file": str(view_model)}),
+             "gait_phase": start(view_env, logs, "hexo_motion", "gait_phase"),
+             "generator": start(view_env, logs, "hexo_motion", "promp_generator", {"model_file": str(view_model)}),
+             "adapter": start(view_env, logs, "hexo_motion", "pibb_adapter",
+                              {"model_file": str(view_model), "state_file": str(logs / "adapter_state.json"), "seed": 3})}
+    listener = StatusListener(view_env)
+    driver = None
+    report = {}
+    try:
+        wait_for(lambda: url_file.is_file() and url_file.read_text().strip(), 30, what="the operator view's URL")
+        url = url_file.read_text().strip()
+        assert url.startswith("http://127.0.0.1:"), url
+        time.sleep(2.0)
+        # The browser first: its start-up burst must not starve the simulated bus while the drives
+        # get enabled.
+        driver = chrome(tmp_path / "chromium-profile")
+        driver.get(url)
+        wait_js(driver, "hexoState.connected && hexoState.session && hexoState.session.kind === 'live'", 20, "a live link")
+        assert js(driver, "hexoState.safety.state") == "NO STATUS"
+        # sim + bridge (integration.conftest.sim_host's process) with the bridge's interlocks relaxed
+        # (x5 in time, tracking error 1.5 rad): on the shared, busy 2-core test machine a starved
+        # in-process simulated bus delays encoder frames past 10 ms and a starved generator misses
+        # 100 ms, and the zero-force wearer does not follow the reference while the phase is
+        # established. This test is about the page, not the interlocks (test/can tests those); the
+        # safe stop it measures is the bridge's real one (reference timeout after the generator dies).
+        procs["sim"] = NodeProcess.module("hexo_motion.demo.sim_host", logs, view_env, label="sim_host",
+                                          args=["--subject", "new_short_light", "--seed", "5", "--duration", "90",
+                                                "--channel", "hexo_view_live", "--rate", "0.5",
+                                                "--ros-args", "-p", "sensor_timeout:=0.05", "-p", "tracking_error_max:=1.5",
+                                                "-p", "tracking_error_time:=1.0", "-p", "watchdog_timeout:=0.5",
+                                                "-p", "reference_max_age:=0.5"])
+        procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env, args=["--timeout", "60"])
+        # (1) data: every joint measured + reference + the ProMP band, both legs' phase, the adaptation
+        # (per joint: >= 300 samples placed, and the previous cycle drawn over >= 60 % of its bins)
+        cond = " && ".join([f"(hexoState.counts.joints['{j}'] || {{}}).measured_total >= 300" for j in ALL] +
+                           [f"(hexoState.counts.joints['{j}'] || {{}}).reference_total >= 300" for j in ALL] +
+                           [f"(hexoState.counts.joints['{j}'] || {{}}).previous >= 0.6 * hexoState.last.x.length"
+                            for j in ALL] +
+                           [f"(hexoState.counts.joints['{j}'] || {{}}).band >= 100" for j in ALL] +
+                           ["hexoState.counts.phase.left >= 50", "hexoState.counts.phase.right >= 50",
+                            "hexoState.counts.adaptation.left >= 2", "hexoState.counts.adaptation.right >= 2"])
+        wait_js(driver, cond, 120, "data for all joints, both legs' phase and the adaptation")
+        last = js(driver, "hexoState.last")
+        for j in ALL:
+            J = last["joints"][j]
+            assert J["band_source"] == "promp"
+            assert J["last_measured"] is not None and J["last_reference"] is not None
+            lo = [v for v in J["band_lo"] if v is not None]
+            hi = [v for v in J["band_hi"] if v is not None]
+            assert len(lo) == len(hi) == len(last["x"]) and all(a < b for a, b in zip(lo, hi))
+        for leg in ("left", "right"):
+            assert last["legs"][leg]["cycles"] >= 1
+            assert any(h["accepted"] for h in last["legs"][leg]["heel_strikes"])
+            a = last["adaptation"][leg]
+            assert len(a["before"]) == len(a["after"]) == len(a["update"]) >= 2
+        # push rate and the view's CPU while the page is open
+        m0, c0, w0 = js(driver, "hexoState.messages"), cpu_seconds(procs["view"].proc.pid), time.monotonic()
+        time.sleep(4.0)
+        m1, c1, w1 = js(driver, "hexoState.messages"), cpu_seconds(procs["view"].proc.pid), time.monotonic()
+        report["push_rate_hz"] = round((m1 - m0) / (w1 - w0), 1)
+        report["view_cpu_percent"] = round(100 * (c1 - c0) / (w1 - w0), 1)
+        report["server_pushes_hz"] = 30.0
+        # The view pushes at 30 Hz; what the page receives on this shared, busy 2-core machine is
+        # measured and reported (a floor only: a starved renderer reads less often, never queues).
+        assert report["push_rate_hz"] >= 10.0, report
+
+        # (2) drives enabled (the operator again if a busy moment tripped an interlock), then a
+        # safe stop: kill the generator; the bridge stops on the reference timeout
+        for attempt in range(4):
+            if procs["operator"].wait(90) is not None and active_for(driver, 1.0):
+                break
+            procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env,
+                                                   label=f"operator_{attempt + 2}", args=["--timeout", "30"])
+        else:
+            raise AssertionError(f"the drives never stayed enabled for 1 s: {js(driver, 'hexoState.safety.history')}")
+        report["enable_attempts"] = attempt + 1
+        save_screenshot(driver, tmp_path / "live_active.png", docs_name="operator_view.png")
+        t_kill = time.time()
+        procs["generator"].proc.kill()
+        end, t_poll = time.monotonic() + 20.0, None
+        while time.monotonic() < end:
+            if js(driver, "hexoState.safety.state") == "SAFE STOP":
+                t_poll = time.time()
+                break
+            time.sleep(0.005)
+        assert t_poll is not None, "the page never showed SAFE STOP after the generator was killed"
+        time.sleep(0.3)
+        # the /hexo/status message that turned the bridge's state to stopped (the last transition)
+        seen = listener.since(t_kill - 10.0)
+        flips = [(a, m) for (_, p), (a, m) in zip(seen, seen[1:]) if stopped(m) and not stopped(p) and a <= t_poll]
+        assert flips, "no /hexo/status reported the safe stop"
+        t_status, msg = flips[-1]
+        safety = js(driver, "hexoState.safety")
+        report["safe_stop_reason"] = msg.safe_stop_reason or msg.mode_name
+        report["latency_page_ms"] = round(1000 * (safety["changedAt"] / 1000.0 - t_status), 1)
+        report["latency_polled_ms"] = round(1000 * (t_poll - t_status), 1)
+        report["kill_to_status_ms"] = round(1000 * (t_status - t_kill), 1)
+        print("\n[operator view live] " + json.dumps(report))
+        (tmp_path / "live_report.json").write_text(json.dumps(report, indent=1))
+        assert report["latency_page_ms"] < 200.0, report
+        assert report["latency_polled_ms"] < 200.0 + 50.0, report       # + the poll's own round trip
+        if msg.safe_stop_active:
+            assert safety["reason"].startswith(msg.safe_stop_reason), (safety, msg.safe_stop_reason)
+        save_screenshot(driver, tmp_path / "live_safe_stop.png")
+
+        # (3) the reset button of a view without a key: confirmation, then refused with the reason
+        note = driver.find_element("id", "reset-note").text
+        assert "no usable command key" in note, note
+        driver.find_element("id", "reset-button").click()
+        assert driver.find_element("id", "modal").is_displayed()
+        driver.find_element("id", "reset-reason").send_keys("view test")
+        driver.find_element("id", "reset-confirm").click()
+        wait_js(driver, "hexoState.reset.result !== null", 15, "the reset's answer")
+        result = js(driver, "hexoState.reset.result")
+        assert result["ok"] is False and "no usable command key" in result["message"], result
+        assert result["status"] == 409
+        assert "REFUSED" in driver.find_element("id", "reset-result").text
+        time.sleep(0.3)
+        latest = listener.since(t_kill)[-1][1]
+        assert stopped(latest), "the bridge must still be stopped after a refused reset"
+        assert js(driver, "hexoState.safety.state") == "SAFE STOP"
+        save_screenshot(driver, tmp_path / "live_reset_refused.png")
+        assert js(driver, "hexoState.errors.length") == 0, js(driver, "hexoState.errors")
+    finally:
+        if driver is not None:
+            driver.quit()
+        listener.close()
+        for p in procs.values():
+            p.stop()
+    print(f"[operator view live] screenshots in {tmp_path}")
