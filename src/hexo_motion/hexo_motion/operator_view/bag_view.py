@@ -22,7 +22,7 @@ import threading
 import time
 
 from .core import TOPICS, ViewCore
-from .server import ViewServer, ViewServerError
+from .server import ViewServer, check_bind
 
 CHECKPOINT = 2.0          # s of bag time between core checkpoints
 RATES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -188,6 +188,7 @@ def main(argv=None) -> int:
         overrides[kind] = name
     model = None
     try:
+        check_bind(args.host, args.allow_remote)        # before reading a possibly large bag
         if args.model:
             from ..core import promp_io
             model = promp_io.load(args.model)

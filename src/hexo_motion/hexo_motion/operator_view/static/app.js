@@ -231,7 +231,7 @@
   // ---------------------------------------------------------------- transport
   function connect() {
     ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
-    ws.onopen = () => { S.connected = true; $("conn").className = "conn on"; $("conn").textContent = "live link"; };
+    ws.onopen = () => { S.connected = true; $("conn").className = "conn on"; $("conn").textContent = S.session && S.session.kind === "bag" ? "connected" : "live link"; };
     ws.onclose = () => { S.connected = false; $("conn").className = "conn off"; $("conn").textContent = "offline";
       setTimeout(connect, 500); };
     ws.onmessage = (ev) => { S.messages++; render(JSON.parse(ev.data)); };
