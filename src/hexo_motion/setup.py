@@ -47,6 +47,7 @@ setup(
         "operator_view = hexo_motion.nodes.operator_view_node:main",
         "hexo-view = hexo_motion.operator_view.bag_view:main",
         "foxglove_bridge = hexo_motion.nodes.foxglove_bridge_node:main",
+        "base_heartbeat = hexo_motion.nodes.base_heartbeat_node:main",
         ],
     },
 )

@@ -9,8 +9,16 @@ Thin shell around core.reference_generator.ReferenceGenerator:
        /hexo/reference_preview trajectory_msgs/JointTrajectory, one cycle ahead (visualisation)
        /diagnostics        envelope, holds, clock jumps, adopted/rejected weights by reason (1 Hz)
 
+Base-station link (two computers, docs/two_computers.md): with `supervisor_topic` set (e.g.
+/hexo/base_heartbeat, std_msgs/Header from `base_heartbeat` on the base station), the generator
+publishes NO reference while that heartbeat is older than `supervisor_timeout` (receive time on
+the STEADY clock: the link's health is a wall-time matter, also under use_sim_time) or has never
+arrived: the bridge's watchdog then latches its safe stop (REFERENCE_TIMEOUT), which only a
+signed operator reset clears once the link is back. "" (default) = no such check.
+
 Parameters: model_file (required), rate, topics, blend_phase, stale_timeout, future_tolerance,
-trust_radius, preview_points, key_file (hexo-keygen; "" = $HEXO_KEY_FILE or the default path) and
+supervisor_topic, supervisor_timeout, trust_radius, preview_points, key_file (hexo-keygen; "" =
+$HEXO_KEY_FILE or the default path) and
 the joint limits `joint_limits.<joint>.<field>` (defaults: the `/**` section of the installed
 config/hexo_motion.yaml). Every age check runs on the node clock (use_sim_time works as is).
 No input message can stop the node: a malformed one is counted by reason and dropped.
@@ -18,6 +26,7 @@ No input message can stop the node: a malformed one is counted by reason and dro
 from __future__ import annotations
 
 import collections
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -71,6 +80,9 @@ class PrompGeneratorNode(Node):
             ("stale_timeout", 0.1, _float(0.001, 10.0, "s without a phase sample -> the leg brakes and holds")),
             ("future_tolerance", 0.02, _float(0.0, 1.0, "s a phase stamp may lie ahead of the node clock")),
             ("trust_radius", 5.0, _float(0.1, 1e6, "trust region: Mahalanobis distance <= radius * sqrt(weights per leg)")),
+            ("supervisor_topic", "", D(description="base-station heartbeat (std_msgs/Header); '' = not required",
+                                       read_only=True)),
+            ("supervisor_timeout", 0.5, _float(0.01, 60.0, "s without a heartbeat -> no references (the bridge stops)")),
         ])}
         if not p["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
@@ -94,6 +106,15 @@ class PrompGeneratorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.create_subscription(GaitPhase, p["phase_topic"], self.on_phase, qos_profile_sensor_data)
         self.create_subscription(ProMPWeights, p["weights_topic"], self.on_weights, RELIABLE)
+        self.supervisor_timeout = float(p["supervisor_timeout"])
+        self.supervisor_rx: float | None = None
+        self.supervisor_lost_ticks = 0
+        self.supervised = bool(p["supervisor_topic"])
+        if self.supervised:
+            from std_msgs.msg import Header
+            self.create_subscription(Header, p["supervisor_topic"], self.on_supervisor,
+                                     QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                                history=HistoryPolicy.KEEP_LAST))
         self.create_timer(1.0 / p["rate"], self.on_tick)
         self.create_timer(1.0, self.on_diagnostics)
         self.create_timer(0.5, self.on_preview)
@@ -146,6 +167,17 @@ class PrompGeneratorNode(Node):
             else:
                 self._reject("weights_values", f"weights v{msg.version} for {leg} leg: {why}")
 
+    def on_supervisor(self, msg) -> None:
+        self.supervisor_rx = time.monotonic()
+
+    def supervisor_lost(self) -> bool:
+        """True while supervised and the base-station heartbeat is missing or older than the timeout
+        (steady clock)."""
+        if not self.supervised:
+            return False
+        rx = self.supervisor_rx
+        return rx is None or time.monotonic() - rx > self.supervisor_timeout
+
     def on_clock_jump(self, jump) -> None:
         self.core.on_clock_jump()
         self.get_logger().warn(f"clock jumped back by {-jump.delta.nanoseconds * 1e-9:.3f} s: both legs hold "
@@ -153,8 +185,14 @@ class PrompGeneratorNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def on_tick(self) -> None:
-        ref = self.core.reference(now_sec(self))
+        now = now_sec(self)
+        ref = self.core.reference(now)
         if ref is None:
+            return
+        if self.supervisor_lost():
+            self.supervisor_lost_ticks += 1
+            self.get_logger().warn("no heartbeat from the base station: publishing no reference (the bridge "
+                                   "stops and stays stopped until an operator reset)", throttle_duration_sec=2.0)
             return
         msg = JointReference()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -186,7 +224,8 @@ class PrompGeneratorNode(Node):
         rejected = sum(self.rejected.values())
         level = DiagnosticStatus.WARN if held or c["limited_samples"] or rejected else DiagnosticStatus.OK
         message = f"holding {held} (stale phase)" if held else "ok"
-        values = {**c, "published": self.published, "envelope_limited_samples": self.core.envelope.limited_samples,
+        values = {**c, "published": self.published, "supervisor_lost_ticks": self.supervisor_lost_ticks,
+                  "envelope_limited_samples": self.core.envelope.limited_samples,
                   "rejected": rejected, **{f"rejected_{k}": v for k, v in sorted(self.rejected.items())},
                   **{f"{leg}.weights_version": s.version for leg, s in self.core.legs.items()}}
         self.pub_diag.publish(diagnostic(self, "hexo_motion: promp_generator", level, message, values))
