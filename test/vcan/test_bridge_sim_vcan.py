@@ -366,11 +366,11 @@ def rig(vcan_channel, tmp_path_factory):
                                "-p", f"key_file:={key}",
                                # the watchdog and the interlocks are unit-tested (and in
                                # test_interlocks_vcan.py); here a VM hiccup must not stop test 2
-                               "-p", f"watchdog_timeout:={wd}", "-p", f"sensor_timeout:={max(0.05, 0.05 * s)}",
+                               "-p", f"watchdog_timeout:={wd}", "-p", f"sensor_timeout:={max(0.05, 0.2 * s)}",
                                "-p", f"reference_max_age:={max(0.5, 0.5 * s)}",
                                "-p", f"reference_future_tolerance:={max(0.1, 0.1 * s)}",
                                # signature timestamps are wall clock: the VM may take seconds per message
-                               "-p", f"signature_max_age:={max(1.0, 1.0 * s)}",
+                               "-p", f"signature_max_age:={max(1.0, 3.0 * s)}",
                                "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}",
                                # zero-force mode: the joints follow the wearer, not these references
                                "-p", "tracking_error_max:=3.0"])

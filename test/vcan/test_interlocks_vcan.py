@@ -7,7 +7,8 @@ The test process plays the exoskeleton on a raw socket: encoder and torque frame
 (every 2 ms, or as fast as the VM allows) at the position last commanded (a drive that follows),
 and it reads every command and safe-stop frame. Signed references come from an in-process rclpy
 node. The bridge's timeouts are stretched by the VM's measured slowdown (these tests are about
-what happens, the timing of each interlock is unit-tested in test/can/test_command_path.py).
+what happens, the timing of each interlock is unit-tested in test/can/test_command_path.py: in
+the TCG VM this test process's sender thread is starved for ~0.5 s now and then, x8.6 slowdown).
 """
 from __future__ import annotations
 
@@ -202,12 +203,12 @@ def rig(vcan_channel, tmp_path_factory):
     log = open(log_path, "wb")
     proc = subprocess.Popen(
         ["can_bridge", "--ros-args", "-p", "interface:=socketcan", "-p", f"channel:={vcan_channel}",
-         "-p", f"key_file:={key}", "-p", f"sensor_timeout:={0.05 * s}", "-p", f"watchdog_timeout:={0.3 * s}",
+         "-p", f"key_file:={key}", "-p", f"sensor_timeout:={0.2 * s}", "-p", f"watchdog_timeout:={0.3 * s}",
          "-p", f"reference_max_age:={1.0 * s}", "-p", f"reference_future_tolerance:={0.2 * s}",
          "-p", "tracking_error_max:=0.3", "-p", f"tracking_error_time:={0.2 * s}",
          "-p", "reopen_backoff_max:=0.2",
          # signature timestamps are wall clock: in the VM a message may take seconds to be handled
-         "-p", f"signature_max_age:={max(1.0, 1.0 * s)}", "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}"],
+         "-p", f"signature_max_age:={max(1.0, 3.0 * s)}", "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}"],
         stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ), start_new_session=True)
     protocol = Protocol.load()
     exo = Exo(vcan_channel, protocol)
