@@ -32,6 +32,7 @@ $(STAMP_BUILD): $(STAMP_VENV) $(SOURCES)
 
 ## The test command (README and .ci/run): host tests, then the vcan group in a VM.
 test: build
+	tools/install_system_packages.sh
 	$(ENV) tools/run_tests.sh
 
 shell: build
