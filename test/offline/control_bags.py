@@ -79,6 +79,9 @@ class Stage:
     limited: list = field(default_factory=list)     # [(a, b)] reference status LIMITED
     cmd_limited: list = field(default_factory=list)  # [(a, b)] envelope_limited on the left knee
     first_before: tuple = (0.1, 0.12)
+    key: bytes | None = None                     # sign the references with this key
+    foreign: list = field(default_factory=list)  # [(a, b, rad)] a second publisher: references at +1 ms, signed
+    foreign_key: bytes | None = None             # with this other key (None: unsigned), `rad` off
     effort: float = 2.0
     closed_loop: bool = True
     # filled by write():
@@ -121,12 +124,27 @@ def write(stage: Stage, path) -> "pathlib.Path":  # noqa: F821
                       np.where(_in(t_ref, s.limited), JointReference.LIMITED, JointReference.OK))
     keep = np.ones(t_ref.size, bool)
     keep[list(s.ref_drop)] = False
+    signer = foreign_signer = None
+    if s.key is not None or s.foreign_key is not None:
+        from hexo_common.ros_signing import sign_message
+        from hexo_common.signing import LINK_GENERATOR, Signer
+        signer = Signer(s.key, LINK_GENERATOR) if s.key is not None else None
+        foreign_signer = Signer(s.foreign_key, LINK_GENERATOR) if s.foreign_key is not None else None
     if s.closed_loop:
         for k in np.flatnonzero(keep):
             m = JointReference(joint_names=list(JOINTS), position=q_ref[k].tolist(), velocity=[0.0] * 4,
                                status=int(status[k]))
             m.header.stamp = stamp(t_ref[k])
-            out.append((t_ref[k], "/hexo/reference", m, k + 1))
+            out.append((t_ref[k], "/hexo/reference", sign_message(signer, m) if signer else m, k + 1))
+        n_foreign = 0
+        for a, b, rad in s.foreign:
+            for t in t_ref[(t_ref >= a) & (t_ref < b)] + 0.001:
+                n_foreign += 1
+                q = gait([t], s.stride)[0] + rad
+                m = JointReference(joint_names=list(JOINTS), position=q.tolist(), velocity=[0.0] * 4, status=0)
+                m.header.stamp = stamp(t)
+                out.append((t, "/hexo/reference", sign_message(foreign_signer, m) if foreign_signer else m, n_foreign))
+        s.arrays["foreign"] = n_foreign
     t_cmd = np.arange(0.0, s.end, 1.0 / CMD_RATE)
     q_cmd = gait(t_cmd, s.stride)
     q_cmd[:, 0] += s.ref_offset[0]
@@ -207,6 +225,6 @@ def write(stage: Stage, path) -> "pathlib.Path":  # noqa: F821
             w.add_topic(topic, type_name)
         for t, topic, msg, sq in out:
             w.write_message(topic, msg, int(round((t + 0.001) * 1e9)), sequence=sq)
-    s.arrays = {"t_ref": t_ref[keep], "q_ref": q_ref[keep], "ref_status": status[keep], "ref_seq": np.flatnonzero(keep) + 1,
+    s.arrays = {**s.arrays, "t_ref": t_ref[keep], "q_ref": q_ref[keep], "ref_status": status[keep], "ref_seq": np.flatnonzero(keep) + 1,
                 "t_cmd": t_cmd[cmd_on], "q_cmd": q_cmd[cmd_on], "strikes": strikes}
     return path

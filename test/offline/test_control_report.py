@@ -198,3 +198,31 @@ def test_the_nodes_own_counters_are_shown_when_nonzero(demo_run):
     assert "own counters" not in _section(text, "test_1_new_short_light")
     assert control.node_counters({"x": {"trips_SENSOR_STALE": "2", "timeout_ms": "100.0", "state": "SAFE_STOP",
                                         "invalid_references": "0"}}) == "x: trips_SENSOR_STALE=2"
+
+
+def test_references_of_another_publisher_are_told_apart_by_the_run_key(tmp_path):
+    """A second graph on the same DDS domain: its references (signed with another key) are
+    recorded too. With the run's key they are counted apart and the generator's stream is clean;
+    without it (the key is gone, --reanalyse) the mixed stream shows the jumps."""
+    key, other = bytes(range(32)), bytes(range(1, 33))
+    st = cb.Stage(key=key, foreign=[(2.0, 2.2, 0.3)], foreign_key=other)
+    bag = cb.write(st, tmp_path / "test_1_new_short_light")
+    n = st.arrays["foreign"]
+    assert n == 100
+    checked = control.summarize(control.read_control(bag, key), cb.limits(), st.arrays["strikes"])
+    assert checked["signatures_checked"] and checked["foreign_references"] == n
+    assert checked["references"] == st.arrays["t_ref"].size and checked["violations"] == 0
+    mixed = control.summarize(control.read_control(bag), cb.limits(), st.arrays["strikes"])
+    assert not mixed["signatures_checked"] and mixed["references"] == st.arrays["t_ref"].size + n
+    assert mixed["violations"] > 0
+    res = run.analyse(bag, cb.limits(), key)
+    assert "refused" not in res
+    text = control.format_stage(bag.name, res["control"])
+    assert f"{n} messages on /hexo/reference were not signed with this run's key" in text
+    # the foreign references are not in R either: every scored cycle is the offset exactly
+    r = np.array(res["per_cycle_rmse"], dtype=float)[2:]
+    np.testing.assert_allclose(r, np.tile([0.01, 0.02], (r.shape[0], 1)), atol=1e-9)
+    # unsigned foreign references are foreign too
+    st2 = cb.Stage(key=key, foreign=[(2.0, 2.1, 0.3)])
+    bag2 = cb.write(st2, tmp_path / "b2")
+    assert control.summarize(control.read_control(bag2, key), cb.limits())["foreign_references"] == 50

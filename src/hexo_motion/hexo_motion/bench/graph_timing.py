@@ -88,11 +88,11 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
     from hexo_common.signing import create_key_file
 
     from ..demo import control
-    from ..demo.processes import NodeProcess, ros_env
+    from ..demo.processes import NodeProcess, free_domain_id, ros_env
     tmp = tempfile.mkdtemp(prefix="hexo-bench-graph-")
     key = os.path.join(tmp, "command.key")
     create_key_file(key)
-    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200), extra={"HEXO_KEY_FILE": key})
+    env = ros_env(domain_id=free_domain_id(random.Random(os.getpid()), 100, 200), extra={"HEXO_KEY_FILE": key})
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     model = os.path.join(tmp, "model.json")
     _model(model)
@@ -146,11 +146,12 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
             p.stop()
         listener.close()
         data = listener.data
+        from hexo_common.signing import load_key
         record = control.record_from_messages(
             [(int(a * 1e9), 0, m) for a, m in data["/hexo/status"]],
             [(int(a * 1e9), 0, m) for a, m in data["/hexo/reference"]],
             [(int(a * 1e9), 0, m) for a, m in data["/hexo/command_sent"]],
-            topics=[t for t, v in data.items() if v])
+            topics=[t for t, v in data.items() if v], key=load_key(key))
         summary = control.summarize(record, control.load_limits())
         out["control"] = control.public(summary)
         out["refused"] = control.refusal(summary, "run")

@@ -78,6 +78,8 @@ class ControlRecord:
     walk_end: float = math.inf
     diagnostics: dict = field(default_factory=dict)
     topics: frozenset = frozenset()
+    foreign_references: int = 0           # not signed with the run's key (only when it was checked)
+    signatures_checked: bool = False
 
     @property
     def held_t(self) -> np.ndarray:
@@ -99,11 +101,40 @@ def status_state(msg) -> tuple[bool, str]:
     return False, ""
 
 
+def signed_with(key: bytes):
+    """msg -> True when its signature is a valid mac of `key` (hexo_common.signing), whatever its
+    age: after the fact, "was this published by this run's generator", not "is it fresh"."""
+    import hmac as _hmac
+
+    from hexo_common.ros_signing import message_type_name, signature_payload
+    from hexo_common.signing import compute_mac
+
+    def check(msg) -> bool:
+        try:
+            sig = msg.signature
+            mac = bytes(sig.mac)
+            return bool(mac) and _hmac.compare_digest(mac, compute_mac(
+                key, message_type_name(msg), int(sig.link_id), int(sig.timestamp), signature_payload(msg)))
+        except Exception:  # noqa: BLE001  (malformed = not ours)
+            return False
+    return check
+
+
 def record_from_messages(status=(), references=(), commands=(), diagnostics=(), walk_end: float = math.inf,
-                         topics=()) -> ControlRecord:
+                         topics=(), key: bytes | None = None) -> ControlRecord:
     """A ControlRecord from (log_time_ns, sequence, msg) triples of each topic (a live listener may
-    pass sequence 0: rates then assume no message was missed)."""
+    pass sequence 0: rates then assume no message was missed).
+
+    With the run's signing `key`, references NOT signed with it (another publisher on the domain:
+    the bridge rejects them) are counted in ``foreign_references`` and left out of the reference
+    stream; without it (e.g. --reanalyse, the key is gone) every reference counts."""
     rec = ControlRecord(walk_end=float(walk_end), topics=frozenset(topics))
+    if key is not None and references:
+        ours = signed_with(key)
+        kept = [r for r in references if ours(r[2])]
+        rec.foreign_references = len(references) - len(kept)
+        rec.signatures_checked = True
+        references = kept
     st = [(_stamp_or(m.header.stamp, lt), *status_state(m), int(m.command_timeouts)) for lt, _s, m in status]
     if st:
         rec.status_t = np.array([x[0] for x in st])
@@ -134,8 +165,9 @@ def record_from_messages(status=(), references=(), commands=(), diagnostics=(), 
     return rec
 
 
-def read_control(bag) -> ControlRecord:
-    """The ControlRecord of a bag folder (topics it lacks stay empty; see ``topics``)."""
+def read_control(bag, key: bytes | None = None) -> ControlRecord:
+    """The ControlRecord of a bag folder (topics it lacks stay empty; see ``topics``); `key`: see
+    record_from_messages."""
     from ..bag.reader import BagReader
 
     reader = BagReader(pathlib.Path(bag))
@@ -155,7 +187,7 @@ def read_control(bag) -> ControlRecord:
         js = reader.deserialize(last_js)
         walk_end = _stamp_or(js.header.stamp, last_js.log_time) if js is not None else last_js.log_time * 1e-9
     return record_from_messages(lists[STATUS], lists[REFERENCE], lists[COMMAND], lists[DIAGNOSTICS], walk_end,
-                                recorded)
+                                recorded, key)
 
 
 def limits_file() -> pathlib.Path:
@@ -226,6 +258,8 @@ def summarize(rec: ControlRecord, limits, strikes=None) -> dict:
                    "command_sent": _motion(rec.cmd_t, rec.cmd_q, rec.cmd_seq, rec.cmd_joints, limits)},
         "diagnostics": rec.diagnostics,
         "recorded": sorted(t for t in rec.topics if t in TOPICS),
+        "signatures_checked": rec.signatures_checked,
+        "foreign_references": rec.foreign_references,
         "_intervals": ep["intervals"],
         "_stops": ep["stops"],
         "_held_t": rec.held_t,
@@ -354,6 +388,10 @@ def format_stage(name: str, summary: dict) -> str:
                      f"bridge {s['bridge_limited']} of {s['commands']} ticks")
     if "cycles" in s:
         lines.append(f"- cycles scored: {excluded_text(s['cycles'])}")
+    if s.get("foreign_references"):
+        lines.append(f"- {s['foreign_references']} messages on /hexo/reference were not signed with this run's key "
+                     "(another publisher on the DDS domain; the bridge rejects them): left out of the generator's "
+                     "stream above")
     counters = node_counters(s.get("diagnostics", {}))
     if counters:
         lines.append(f"- the nodes' own counters (last /diagnostics): {counters}")

@@ -104,6 +104,35 @@ class NodeProcess:
             return ""
 
 
+def free_domain_id(rng, low: int = 100, high: int = 200, tries: int = 6, probe: float = 1.5) -> int:
+    """A ROS_DOMAIN_ID in [low, high) on which no other participant was seen for `probe` s (on
+    this machine, shared-memory transport): another graph on the same domain would mix its topics
+    with ours (its references, signed with another key, are rejected by our bridge, but a report
+    would see them). After `tries` busy domains the last candidate is returned."""
+    import rclpy
+
+    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    domain = rng.randrange(low, high)
+    for _ in range(tries):
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        busy = False
+        try:
+            node = rclpy.create_node("hexo_domain_probe", context=ctx, start_parameter_services=False)
+            end = time.monotonic() + probe
+            while time.monotonic() < end and not busy:
+                busy = any(n != "hexo_domain_probe" for n in node.get_node_names())
+                time.sleep(0.1)
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=ctx)
+        if not busy:
+            return domain
+        domain = rng.randrange(low, high)
+    return domain
+
+
 def native_vcan(channel: str = "vcan0") -> bool:
     """True when this kernel has SocketCAN and `channel` exists (a laptop after `modprobe vcan`)."""
     if not hasattr(socket, "AF_CAN"):

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, cycle_exclusions, per_cycle_rmse, series_summary
 from . import control
-from .processes import NodeProcess, native_vcan, ros_env
+from .processes import NodeProcess, free_domain_id, native_vcan, ros_env
 
 TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
 TEST_SUBJECTS = (
@@ -77,6 +77,7 @@ class Walk:
     def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float, limits=None):
         self.out, self.env, self.bus, self.rate = out, env, bus, rate
         self.limits = limits if limits is not None else control.load_limits()
+        self.key = _load_key(env.get("HEXO_KEY_FILE"))   # to tell this run's references from a foreign publisher
         self.sim_time = True     # every node follows the simulator's /clock (see demo.sim_host)
 
     def run(self, name: str, subject: str, seconds: float, seed: int, model: pathlib.Path | None = None,
@@ -129,15 +130,16 @@ class Walk:
             for p in reversed(procs):                    # recorder last: it finalises the bag
                 p.stop()
         try:
-            _say(control.stage_line(name, control.summarize(control.read_control(bag), self.limits)))
+            _say(control.stage_line(name, control.summarize(control.read_control(bag, self.key), self.limits)))
         except Exception as exc:  # noqa: BLE001  (the report says more; a bad bag is named there)
             _say(f"  {name}: command path not readable from the bag: {exc}")
         return bag
 
 
 # ------------------------------------------------------------------------------------------------
-def _series(bag: pathlib.Path):
-    """Arrays the report needs from a test walk's bag, and its command-path record (demo.control)."""
+def _series(bag: pathlib.Path, key: bytes | None = None):
+    """Arrays the report needs from a test walk's bag, and its command-path record (demo.control;
+    with the run's `key`, references another publisher put on the domain are left out)."""
     from ..bag.reader import BagReader
     reader = BagReader(bag)
     (ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, ph_t, ph_rate, ph_z,
@@ -188,7 +190,12 @@ def _series(bag: pathlib.Path):
         series[k] = series[k].reshape(-1, width)
     record = control.record_from_messages(raw[control.STATUS], raw[control.REFERENCE], raw[control.COMMAND],
                                           raw[control.DIAGNOSTICS], js_t[-1] if js_t else np.inf,
-                                          reader.topics())
+                                          reader.topics(), key)
+    if key is not None and record.foreign_references:     # the generator's stream only
+        keep = control.signed_with(key)
+        own = np.array([keep(m) for _lt, _s, m in raw[control.REFERENCE]], bool)
+        for k in ("ref_t", "ref_q", "ref_hold"):
+            series[k] = series[k][own]
     return series, record
 
 
@@ -204,7 +211,7 @@ def _excluded(result: dict) -> np.ndarray:
     return np.array([bool(c) for c in cycle_exclusions(strikes, [], held_t)], bool)
 
 
-def analyse(bag: pathlib.Path, limits=None) -> dict:
+def analyse(bag: pathlib.Path, limits=None, key: bytes | None = None) -> dict:
     """Table-3 numbers of one adapted walk (left leg, as the paper shows), with its control summary.
 
     Cycle 1 is the wearer's first complete cycle, walked before any reference existed: its R is
@@ -214,7 +221,7 @@ def analyse(bag: pathlib.Path, limits=None) -> dict:
     cycle, and ONLY for cycles walked under control: a cycle that contains a held reference
     sample, a safe stop or time before the drives were enabled is not scored (demo.control).
     A stage with a safe stop gets no numbers at all: ``refused`` says why."""
-    s, record = _series(bag)
+    s, record = _series(bag, key)
     if s["ref_t"].size < 10 or s["strikes"].size < 3 or s["first_before"].size == 0:
         raise RuntimeError(f"{bag}: too little data to evaluate ({s['ref_t'].size} references, "
                            f"{s['strikes'].size} left heel strikes, {s['updates'].size} adaptation reports)")
@@ -288,10 +295,10 @@ def without_adaptation_table(rows: list[tuple[str, dict]]) -> str:
     return "\n".join(lines + ([""] if refused else []) + refused)
 
 
-def analyse_torque(bag: pathlib.Path, limits=None) -> dict:
+def analyse_torque(bag: pathlib.Path, limits=None, key: bytes | None = None) -> dict:
     """Black-box walk: RMS interaction torque (left hip/knee, Nm) and tracking R per cycle, from
     the cycles walked under control only (``refused`` when the stage safe-stopped)."""
-    s, record = _series(bag)
+    s, record = _series(bag, key)
     strikes = s["strikes"][s["strikes"] >= (s["ref_t"][0] if s["ref_t"].size else np.inf)]
     summary = control.summarize(record, limits if limits is not None else control.load_limits(), strikes)
     out = {"control": summary}
@@ -374,7 +381,7 @@ def _stage_name(bag: pathlib.Path) -> str:
 
 
 def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_bag, header: str,
-           train_bags=(), limits=None) -> str:
+           train_bags=(), limits=None, key: bytes | None = None) -> str:
     """Table 3, the same steps without adaptation, the black-box table, the command path of every
     stage and the figures, from the recorded bags (so `--reanalyse` gives the numbers of a finished
     run again). Only what was walked under control is scored (demo.control)."""
@@ -383,10 +390,10 @@ def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_
     limits = limits if limits is not None else control.load_limits(_limits_file(out))
     rows, results, cf_rows, stages = [], {}, [], {}
     for bag in train_bags:
-        stages[_stage_name(bag)] = control.summarize(control.read_control(bag), limits)
+        stages[_stage_name(bag)] = control.summarize(control.read_control(bag, key), limits)
     for (subj, note), bag in zip(TEST_SUBJECTS, test_bags):
         try:
-            res = analyse(bag, limits)
+            res = analyse(bag, limits, key)
         except RuntimeError as exc:       # too little data: no result, and the report goes on
             res = {"refused": f"{NO_CYCLE} ({exc})"}
         if "control" in res:
@@ -426,7 +433,7 @@ def report(out: pathlib.Path, model_path: pathlib.Path, test_bags: list, torque_
     if torque_bag is not None:
         subj = TEST_SUBJECTS[0][0]
         try:
-            t = analyse_torque(torque_bag, limits)
+            t = analyse_torque(torque_bag, limits, key)
         except RuntimeError as exc:
             t = {"refused": f"{NO_CYCLE} ({exc})"}
         if "control" in t:
@@ -492,6 +499,16 @@ def _reanalyse(out: pathlib.Path) -> int:
     return 0
 
 
+def _load_key(path) -> bytes | None:
+    if not path:
+        return None
+    try:
+        from hexo_common.signing import load_key
+        return load_key(str(path))
+    except Exception:  # noqa: BLE001  (no key: signatures are not checked in the report)
+        return None
+
+
 def _run_key(out: pathlib.Path):
     """A command signing key of this run only (a temp dir, mode 0600): every node the demo starts
     gets it as $HEXO_KEY_FILE; removed when the run ends."""
@@ -530,7 +547,7 @@ def main(argv=None) -> int:
 
 
 def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
-    env = ros_env(domain_id=random.Random(os.getpid()).randrange(100, 200), extra={"HEXO_KEY_FILE": str(key)})
+    env = ros_env(domain_id=free_domain_id(random.Random(os.getpid()), 100, 200), extra={"HEXO_KEY_FILE": str(key)})
     limits_src = control.limits_file()
     shutil.copyfile(limits_src, out / LIMITS_FILE)
     limits = control.load_limits(out / LIMITS_FILE)
@@ -574,7 +591,7 @@ def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
                               adapter_params={"cost_mode": "interaction_torque"})
     text = report(out, model_path, test_bags, torque_bag,
                   f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.",
-                  train_bags=train_bags, limits=limits)
+                  train_bags=train_bags, limits=limits, key=walk.key)
     _say("\n" + text)
     _say(f"bags: {out / 'bags'}   plots: {out}/fig*.png   report: {out / 'results.md'}")
     return 0
