@@ -16,7 +16,30 @@ def view_env(tmp_path_factory):
     from hexo_motion.demo.processes import ros_env
     key = tmp_path_factory.mktemp("view_key") / "command.key"
     create_key_file(str(key))
-    return ros_env(domain_id=random.Random(os.getpid() * 13).randrange(120, 230), extra={"HEXO_KEY_FILE": str(key)})
+    return ros_env(domain_id=free_domain(random.Random(os.getpid() * 13)), extra={"HEXO_KEY_FILE": str(key)})
+
+
+def free_domain(rng, tries: int = 8) -> int:
+    """A ROS_DOMAIN_ID in which no other node is discovered within 1.5 s (parallel test sessions
+    on this machine pick random domains too: a shared domain would mix two graphs)."""
+    import time
+
+    import rclpy
+    domain = rng.randrange(120, 230)
+    for _ in range(tries):
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        node = rclpy.create_node("view_domain_probe", context=ctx, start_parameter_services=False)
+        try:
+            time.sleep(1.5)
+            others = [n for n in node.get_node_names() if n != "view_domain_probe"]
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+        if not others:
+            return domain
+        domain = rng.randrange(120, 230)
+    return domain
 
 
 @pytest.fixture(scope="session")

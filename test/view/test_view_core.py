@@ -288,3 +288,13 @@ def test_fuzzed_messages_never_raise_and_the_snapshot_stays_json(kind, fields, t
     walk(core, 0.02)
     core.feed(kind, NS(**fields), t)
     json.dumps(core.snapshot(0.02), allow_nan=False)
+
+
+def test_core_server_and_bag_view_import_no_rclpy():
+    import subprocess
+    import sys
+    code = ("import sys; import hexo_motion.operator_view.core, hexo_motion.operator_view.server, "
+            "hexo_motion.operator_view.bag_view; print('rclpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

@@ -242,7 +242,9 @@
     S.reset.result = { ok: ok, message: message, status: status };
     const el = $("reset-result");
     el.className = "reset-result" + (ok ? "" : " refused");
-    el.textContent = (ok ? "Reset done: " : "Reset REFUSED: ") + message;
+    const text = String(message), short = text.split(": create one")[0];
+    el.textContent = (ok ? "Reset done: " : "Reset REFUSED: ") + (short.length > 200 ? short.slice(0, 200) + "…" : short);
+    el.title = text;
   }
 
   function doReset() {
