@@ -179,8 +179,8 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         m1, c1, w1 = js(driver, "hexoState.messages"), cpu_seconds(procs["view"].proc.pid), time.monotonic()
         report["push_rate_hz"] = round((m1 - m0) / (w1 - w0), 1)
         report["view_cpu_percent"] = round(100 * (c1 - c0) / (w1 - w0), 1)
-        report["server_pushes_hz"] = 30.0
-        # The view pushes at 30 Hz; what the page receives on this shared, busy 2-core machine is
+        report["server_pushes_hz"] = 25.0
+        # The view pushes at 25 Hz; what the page receives on this shared, busy 2-core machine is
         # measured and reported (a floor only: a starved renderer reads less often, never queues).
         assert report["push_rate_hz"] >= 10.0, report
 

@@ -9,7 +9,7 @@ safety state changes.
 Parameters (defaults):
   host (127.0.0.1), port (8765; 0 = a free port, logged), allow_remote (false: a host that is not a
       loopback address is refused), url_file ("": write the page's URL there once serving)
-  rate (30.0 Hz, >= 20: headroom for a busy machine)
+  rate (25.0 Hz, >= 20)
   model_file ("": the band is reference +- 2 sigma as the references carry it; a ProMP model file:
       the band of the current ProMP over the whole cycle)
   key_file ("" = $HEXO_KEY_FILE, else ~/.config/hexo/command.key): the operator key. Without a
@@ -73,7 +73,7 @@ class OperatorViewNode(Node):
                   ("port", 8765, D(read_only=True, description="TCP port; 0 = pick a free one (logged)")),
                   ("allow_remote", False, D(read_only=True, description="allow a non-loopback host")),
                   ("url_file", "", D(read_only=True, description="write the page's URL to this file")),
-                  ("rate", 30.0, D(read_only=True, description="snapshots per second pushed to the page (>= 20)")),
+                  ("rate", 25.0, D(read_only=True, description="snapshots per second pushed to the page (>= 20)")),
                   ("model_file", "", D(read_only=True, description="ProMP model for the +-2 sigma band")),
                   ("key_file", "", D(read_only=True, description="operator key (\"\" = $HEXO_KEY_FILE or default)")),
                   ("reset_service", "/can_bridge/operator_reset", D(read_only=True)),

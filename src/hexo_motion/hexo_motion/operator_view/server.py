@@ -215,7 +215,8 @@ class ViewServer:
         return web.json_response({"ok": bool(ok), "message": str(message)}, status=200 if ok else 409)
 
     async def _ws(self, request):
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
+        # No permessage-deflate: compressing every snapshot costs more CPU than the link saves here.
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16, compress=False)
         await ws.prepare(request)
         self._clients.add(ws)
         try:
