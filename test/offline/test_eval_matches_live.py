@@ -52,7 +52,7 @@ from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.online_adapter import AdapterConfig  # noqa: E402
 from hexo_motion.core.pibb import PIBBConfig  # noqa: E402
-from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
+from hexo_motion.demo.processes import NodeProcess, free_domain_id, ros_env  # noqa: E402
 from hexo_motion.offline.evaluate import evaluate_bag, evaluate_walk  # noqa: E402
 from hexo_motion.offline.segmentation import read_walk  # noqa: E402
 
@@ -94,7 +94,8 @@ def live_walk(tmp_path_factory):
     from hexo_common.signing import create_key_file
     key = root / "command.key"                 # the bridge, generator and adapter need a signing key
     create_key_file(str(key))
-    env = ros_env(domain_id=random.Random(os.getpid() * 17).randrange(120, 230), extra={"HEXO_KEY_FILE": str(key)})
+    env = ros_env(domain_id=free_domain_id(random.Random(os.getpid() * 17), 120, 230),   # no other graph on it
+                  extra={"HEXO_KEY_FILE": str(key)})
     bag = root / "walk"
     procs = [NodeProcess.node("hexo_motion", "recorder", root, env, args=["-o", str(bag), "--use-sim-time",
                                                                          "--topics", *TOPICS]),
