@@ -14,6 +14,8 @@ rclpy = pytest.importorskip("rclpy")
 
 from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
 
+REPO_CONFIG = pathlib.Path(__file__).resolve().parents[2] / "config" / "hexo_motion.yaml"
+
 
 @pytest.fixture(scope="session")
 def domain_env(tmp_path_factory):

@@ -3,7 +3,8 @@
 
 Every node is a real process over DDS (shared memory only). One walk of a subject unlike the
 training wearers serves several checks: adaptation halves the error, the adapter resumes after
-being killed, and adversarial weights never push a reference past the configured limits."""
+being killed, and adversarial (even correctly signed) weights never push a reference or a command
+frame out of the motion envelope."""
 from __future__ import annotations
 
 import json
@@ -18,8 +19,11 @@ from .conftest import Listener, sim_host, start
 
 pytestmark = pytest.mark.ros
 
-LIMITS = {"limits.position_min": [-0.3, 0.0, -0.3, 0.0], "limits.position_max": [0.7, 1.3, 0.7, 1.3],
-          "limits.velocity_max": [5.0, 9.0, 5.0, 9.0]}
+# Narrower than the shipped limits, so adversarial weights reach them (joint_limits.<joint>.<field>).
+NARROW = {"left_hip": (-0.3, 0.7, 5.0, 150.0), "left_knee": (0.0, 1.3, 9.0, 250.0),
+          "right_hip": (-0.3, 0.7, 5.0, 150.0), "right_knee": (0.0, 1.3, 9.0, 250.0)}
+LIMITS = {f"joint_limits.{j}.{f}": v for j, vals in NARROW.items()
+          for f, v in zip(("position_min", "position_max", "velocity_max", "acceleration_max"), vals)}
 
 
 def _t(stamp):
@@ -28,14 +32,18 @@ def _t(stamp):
 
 @pytest.fixture(scope="module")
 def closed_loop(domain_env, training_model, tmp_path_factory):
-    from hexo_msgs.msg import AdaptationReport, GaitEvent, JointReference, ProMPWeights
+    from hexo_common.ros_signing import sign_message
+    from hexo_common.signing import LINK_TOOL, Signer, load_key
+    from hexo_motion.demo.processes import NodeProcess
+    from hexo_msgs.msg import AdaptationReport, GaitEvent, JointCommand, JointReference, ProMPWeights
     from sensor_msgs.msg import JointState
 
     logs = tmp_path_factory.mktemp("closed_loop_logs")
     state = logs / "adapter_state.json"
     listener = Listener(domain_env, {"/hexo/reference": (JointReference, True), "/hexo/joint_states": (JointState, False),
                                      "/hexo/gait_events": (GaitEvent, True), "/hexo/adaptation": (AdaptationReport, True),
-                                     "/hexo/promp_weights": (ProMPWeights, True)})
+                                     "/hexo/promp_weights": (ProMPWeights, True),
+                                     "/hexo/command_sent": (JointCommand, True)})
     adapter_params = {"model_file": str(training_model), "state_file": str(state), "seed": 3}
     procs = [start(domain_env, logs, "hexo_motion", "gait_phase"),
              start(domain_env, logs, "hexo_motion", "promp_generator", {"model_file": str(training_model), **LIMITS}),
@@ -45,6 +53,8 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         time.sleep(3.0)
         sim = sim_host(domain_env, logs, "new_short_light", seconds=32.0, seed=5, channel="hexo_closed_loop")
         procs.append(sim)
+        # The bridge starts stopped: the operator enables the drives (signed reset) once references flow.
+        operator = NodeProcess.module("hexo_motion.demo.operator", logs, domain_env, args=["--timeout", "30"])
         t0 = time.monotonic()
         # Kill the adapter mid-walk (SIGKILL: no chance to save anything at exit) and restart it,
         # after the adaptation phase that the first test measures (a process start on 2 cores
@@ -69,16 +79,21 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
         pub = listener.publisher(ProMPWeights, "/hexo/promp_weights")
         rng = np.random.default_rng(0)
         n = 10
+        # Signed with the deployment key (a compromised tool): the signature lets them in, the
+        # trust region and the envelope must still bound what moves.
+        signer = Signer(load_key(domain_env["HEXO_KEY_FILE"]), LINK_TOOL)
         while sim.alive() and time.monotonic() - t0 < 80.0:
             for leg in ("left", "right"):
                 msg = ProMPWeights(leg=leg, joint_names=[f"{leg}_hip", f"{leg}_knee"], num_basis=n,
                                    mean=rng.normal(0.0, 3.0, 2 * n).tolist(), version=10_000)
-                pub.publish(msg)
+                pub.publish(sign_message(signer, msg))
             time.sleep(0.3)
         sim.wait(60)
         time.sleep(0.5)
         result.update({k: listener.get(k) for k in listener.data})
         result["adapter_log"] = procs[2].log_tail(40)
+        result["operator_rc"] = operator.wait(5)
+        result["operator_log"] = operator.log_path.read_text()
     finally:
         for p in reversed(procs):
             p.stop()
@@ -128,13 +143,36 @@ def test_killed_adapter_resumes_from_its_persisted_state(closed_loop):
     assert "resumed from" in (closed_loop["logs"] / "pibb_adapter.log").read_text()
 
 
-def test_references_never_exceed_the_limits_even_under_adversarial_weights(closed_loop):
+def _assert_envelope(samples, limits, dt, quantum=0.0):
+    """Per sample of period dt, from the positions alone; `quantum`: the DBC's position resolution."""
+    names = list(samples[0].joint_names)
+    lo, hi, vmax, amax = (np.array([limits[j][k] for j in names]) for k in range(4))
+    pos = np.array([m.position for m in samples])
+    assert np.all(pos >= lo - 1e-9) and np.all(pos <= hi + 1e-9)
+    v = np.diff(pos, axis=0) / dt
+    assert np.all(np.abs(v) <= vmax + 1e-6 + 2 * quantum / dt), np.abs(v).max(axis=0)
+    a = np.diff(v, axis=0) / dt
+    assert np.all(np.abs(a) <= amax + 1e-3 + 4 * quantum / dt ** 2), np.abs(a).max(axis=0)
+
+
+def test_references_and_commands_stay_in_the_envelope_even_under_adversarial_weights(closed_loop):
+    assert closed_loop["operator_rc"] == 0, closed_loop["operator_log"]
     refs = [m for _, m in closed_loop["/hexo/reference"]]
     assert len(refs) > 2000
-    pos = np.array([m.position for m in refs])
-    vel = np.array([m.velocity for m in refs])
-    lo, hi = np.array(LIMITS["limits.position_min"]), np.array(LIMITS["limits.position_max"])
-    assert np.all(pos >= lo - 1e-12) and np.all(pos <= hi + 1e-12)
-    assert np.all(np.abs(vel) <= np.array(LIMITS["limits.velocity_max"]) + 1e-12)
+    _assert_envelope(refs, NARROW, 0.002)
+    assert np.all(np.abs([m.velocity for m in refs]) <= np.array([NARROW[j][2] for j in refs[0].joint_names]) + 1e-12)
     late = [m for t, m in closed_loop["/hexo/reference"] if t > closed_loop["adversarial_from"] + 2.0]
     assert any(m.status == m.LIMITED for m in late), "adversarial weights never reached the limits"
+    # What the bridge put on the bus: its own envelope (the shipped limits, 5 ms command period) on
+    # every tick, in every contiguous run of commands (a safe stop ends a run).
+    from hexo_common.joint_limits import JointLimits
+    from .conftest import REPO_CONFIG
+    shipped = JointLimits.from_params_file(REPO_CONFIG).to_mapping()
+    shipped = {j: (e["position_min"], e["position_max"], e["velocity_max"], e["acceleration_max"]) for j, e in shipped.items()}
+    sent = [m for _, m in closed_loop["/hexo/command_sent"]]
+    assert len(sent) > 1000
+    stamps = np.array([_t(m.header.stamp) for m in sent])
+    breaks = np.flatnonzero(np.diff(stamps) > 0.05) + 1            # commanding stopped and restarted
+    for run in np.split(np.arange(len(sent)), breaks):
+        if len(run) > 2:
+            _assert_envelope([sent[i] for i in run], shipped, 0.005)

@@ -41,6 +41,7 @@ def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, trai
         assert np.all(np.linalg.norm(np.diff(executed, axis=0), axis=1) > 0)
     # The drives were live: the rollouts were felt as interaction torque, cycle after cycle.
     t = analyse_torque(bag)
+    assert "refused" not in t, t["refused"]          # a stage that safe-stopped has no torque result
     torque = np.asarray(t["per_cycle_torque"])
     assert np.mean(np.nanmax(torque, axis=1) > 0.5) >= 0.5, np.round(torque, 2)
 
