@@ -12,7 +12,7 @@
     cable often drops it). maxInitialPeersRange 16: up to 16 ROS processes per computer and domain
     (each takes the next participant id, i.e. the next unicast port pair).
   - Reliable writers heartbeat every 50 ms: a reliable sample lost on the link is repaired
-    within ~50 ms + one round trip (measured in docs/two_computers.md).
+    within about 50 ms plus one round trip (Fast DDS default: 3 s).
   - Replace the addresses with your computers' when you deploy.
 -->
 <dds>
