@@ -70,7 +70,9 @@ class Exo:
                     sock.close()
                 sock = None
                 time.sleep(0.05)
-            time.sleep(0.002)
+            # 2 ms natively; in the slow VM a tight loop would starve this process's other threads
+            # (the reference publisher) of the GIL: still far inside the stretched sensor timeout
+            time.sleep(0.002 * vcanutil.timeout_scale())
         if sock is not None:
             sock.close()
 
