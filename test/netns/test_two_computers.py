@@ -416,7 +416,12 @@ def test_record_the_measured_numbers(two_computer_run):
                      "reference_latency_exoskeleton_local_ms": quantiles(local),
                      "heel_strike_to_weights_at_exoskeleton_ms": quantiles(_heel_strike_to_weights(r, lo, hi)),
                      "heel_strike_to_weights_parts": _strike_breakdown(r, lo, hi)}
+    lo, hi = _phase(r, "impaired")
+    out["impaired"]["left_R_before_per_update"] = [round(x["before"], 4) for x in of(r["base"], "/hexo/adaptation")
+                                                   if x["leg"] == "left" and lo <= x["rx"] < hi]
     out["safe_stop_after_cut"] = r.get("stop_after_cut")
+    out["resets"] = [(label, rc, active) for label, rc, active, _ in r.get("resets", [])]
+    out["reset_while_cut"] = r["reset_while_cut"][0]
     out["incidental_stops"] = r.get("incidental_stops")
     out["cut_attempts"] = r.get("cut_attempts")
     out["relay"] = r.get("relay_end")
