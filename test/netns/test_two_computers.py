@@ -312,7 +312,9 @@ def test_the_link_is_what_the_test_says(two_computer_run):
         for d in ("a->b", "b->a"):
             assert s.get(f"{d}.forwarded", 0) > 5000, s
             assert s.get(f"{d}.lost", 0) > 0, s          # the impairment was real
-        # (multicast_dropped counts whatever multicast was tried: discovery worked without it)
+        # the participants did try multicast (SPDP announcements): the relay dropped every one of
+        # them, and discovery, the reset and the adaptation worked on the unicast peers alone
+        assert s.get("a->b.multicast_dropped", 0) + s.get("b->a.multicast_dropped", 0) > 0, s
 
 
 def test_the_loop_adapts_over_20ms_and_2_percent_loss(two_computer_run):

@@ -82,7 +82,7 @@ class PrompGeneratorNode(Node):
             ("trust_radius", 5.0, _float(0.1, 1e6, "trust region: Mahalanobis distance <= radius * sqrt(weights per leg)")),
             ("supervisor_topic", "", D(description="base-station heartbeat (std_msgs/Header); '' = not required",
                                        read_only=True)),
-            ("supervisor_timeout", 0.5, _float(0.01, 60.0, "s without a heartbeat -> no references (the bridge stops)")),
+            ("supervisor_timeout", 0.5, _float(0.01, 60.0, "s without a heartbeat -> no references (bridge stops)")),
         ])}
         if not p["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
