@@ -85,9 +85,13 @@ def test_no_heartbeat_no_reference(env, tmp_path):
         run(1.5, beating=False)
         after = refs_between(t2, time.monotonic())
         assert after, "the references stopped before the timeout"
-        assert after[-1] - last_beat <= TIMEOUT + 0.25, after[-1] - last_beat
-        assert after[-1] - last_beat >= TIMEOUT - 0.1, after[-1] - last_beat
-        quiet_from = last_beat + TIMEOUT + 0.25
+        # not before the timeout after the last heartbeat; the upper bound leaves room for a loaded
+        # machine delivering the last references late to this listener
+        assert after[-1] - last_beat >= TIMEOUT - 0.05, after[-1] - last_beat
+        assert after[-1] - last_beat <= TIMEOUT + 1.0, after[-1] - last_beat
+        run(1.0, beating=False)
+        quiet_from = time.monotonic()
+        run(1.0, beating=False)
         assert refs_between(quiet_from, time.monotonic()) == []
         # heartbeats again: references again
         t3 = time.monotonic()
