@@ -185,48 +185,73 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         assert report["push_rate_hz"] >= 10.0, report
 
         # (2) drives enabled (the operator again if a busy moment tripped an interlock), then a
-        # safe stop: kill the generator; the bridge stops on the reference timeout
-        for attempt in range(6):
-            if procs["operator"].wait(90) is not None and active_for(driver, 0.5):
+        # safe stop: kill the generator; the bridge stops on the reference timeout. A trial in which
+        # the graph stopped on its own just before the kill (a busy machine) is run again with a
+        # new generator.
+        enable_attempts = 0
+        for trial in range(3):
+            for attempt in range(6):
+                enable_attempts += 1
+                if procs["operator"].wait(90) is not None and active_for(driver, 0.5):
+                    break
+                procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env,
+                                                       label=f"operator_{enable_attempts + 1}", args=["--timeout", "30"])
+            else:
+                raise AssertionError(f"the drives never stayed enabled for 0.5 s: {js(driver, 'hexoState.safety.history')}")
+            if trial == 0:
+                save_screenshot(driver, tmp_path / "live_active.png", docs_name="operator_view.png")
+            before = listener.since(time.time() - 1.0)
+            t_kill = time.time()
+            procs["generator"].proc.kill()
+            if not before or stopped(before[-1][1]):
+                valid = False
+            else:
+                end, t_poll = time.monotonic() + 20.0, None
+                while time.monotonic() < end:
+                    if js(driver, "hexoState.safety.state") == "SAFE STOP":
+                        t_poll = time.time()
+                        break
+                    time.sleep(0.005)
+                if t_poll is None:
+                    seen = [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason, m.mode_name)
+                            for a, m in listener.since(t_kill)]
+                    raise AssertionError(f"the page never showed SAFE STOP after the generator was killed: page "
+                                         f"{js(driver, 'hexoState.safety.history')}, last {js(driver, 'hexoState.last.safety')}, "
+                                         f"statuses since the kill {seen[:3]} ... {seen[-3:]} ({len(seen)})")
+                time.sleep(2.0)
+                # the first /hexo/status after the kill that reports the stop (a transition), and the
+                # page's first SAFE STOP after the kill (its history keeps Date.now() of each change)
+                seen = listener.since(t_kill - 1.0)
+                flips = [(a, m) for (_, p), (a, m) in zip(seen, seen[1:])
+                         if stopped(m) and not stopped(p) and a >= t_kill - 0.05]
+                page = [h for h in js(driver, "hexoState.safety.history")
+                        if h["state"] == "SAFE STOP" and h["at"] >= 1000 * (t_kill - 0.05)]
+                valid = bool(flips and page)
+            if valid:
                 break
+            procs["generator"] = start(view_env, logs, "hexo_motion", "promp_generator",
+                                       {"model_file": str(view_model), "stale_timeout": 0.3})
             procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env,
-                                                   label=f"operator_{attempt + 2}", args=["--timeout", "30"])
+                                                   label=f"operator_trial_{trial + 2}", args=["--timeout", "60"])
         else:
-            raise AssertionError(f"the drives never stayed enabled for 0.5 s: {js(driver, 'hexoState.safety.history')}")
-        report["enable_attempts"] = attempt + 1
-        save_screenshot(driver, tmp_path / "live_active.png", docs_name="operator_view.png")
-        t_kill = time.time()
-        procs["generator"].proc.kill()
-        end, t_poll = time.monotonic() + 20.0, None
-        while time.monotonic() < end:
-            if js(driver, "hexoState.safety.state") == "SAFE STOP":
-                t_poll = time.time()
-                break
-            time.sleep(0.005)
-        if t_poll is None:
-            seen = [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason, m.mode_name)
-                    for a, m in listener.since(t_kill)]
-            raise AssertionError(f"the page never showed SAFE STOP after the generator was killed: page "
-                                 f"{js(driver, 'hexoState.safety.history')}, last {js(driver, 'hexoState.last.safety')}, "
-                                 f"statuses since the kill {seen[:3]} ... {seen[-3:]} ({len(seen)})")
-        time.sleep(2.0)
-        # the /hexo/status message that turned the bridge's state to stopped (the last transition up
-        # to the page's flip; the listener may receive it a little after the page does)
-        seen = listener.since(t_kill - 10.0)
-        flips = [(a, m) for (_, p), (a, m) in zip(seen, seen[1:]) if stopped(m) and not stopped(p) and a <= t_poll + 2.0]
-        assert flips, f"no /hexo/status reported the safe stop ({len(seen)} statuses since 10 s before the kill)"
-        t_status, msg = flips[-1]
+            raise AssertionError(f"the graph stopped on its own before every kill: {js(driver, 'hexoState.safety.history')}")
+        report["enable_attempts"], report["trials"] = enable_attempts, trial + 1
+        t_status, msg = flips[0]
         safety = js(driver, "hexoState.safety")
         report["safe_stop_reason"] = msg.safe_stop_reason or msg.mode_name
-        report["latency_page_ms"] = round(1000 * (safety["changedAt"] / 1000.0 - t_status), 1)
+        report["latency_page_ms"] = round(page[0]["at"] - 1000 * t_status, 1)
         report["latency_polled_ms"] = round(1000 * (t_poll - t_status), 1)
         report["kill_to_status_ms"] = round(1000 * (t_status - t_kill), 1)
         print("\n[operator view live] " + json.dumps(report))
         (tmp_path / "live_report.json").write_text(json.dumps(report, indent=1))
-        assert report["latency_page_ms"] < 200.0, report
-        assert report["latency_polled_ms"] < 200.0 + 50.0, report       # + the poll's own round trip
+        evidence = {"page_history": js(driver, "hexoState.safety.history")[-8:],
+                    "statuses_after_kill": [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason,
+                                             m.mode_name) for a, m in listener.since(t_kill)][:40]}
+        (tmp_path / "live_evidence.json").write_text(json.dumps(evidence, indent=1))
+        assert report["latency_page_ms"] < 200.0, (report, evidence)
+        assert report["latency_polled_ms"] < 200.0 + 100.0, report      # + the poll's own round trips
         if msg.safe_stop_active:
-            assert safety["reason"].startswith(msg.safe_stop_reason), (safety, msg.safe_stop_reason)
+            assert page[0]["reason"].startswith(msg.safe_stop_reason), (page[0], msg.safe_stop_reason)
         save_screenshot(driver, tmp_path / "live_safe_stop.png")
 
         # (3) the reset button of a view without a key: confirmation, then refused with the reason

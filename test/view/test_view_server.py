@@ -219,3 +219,23 @@ def test_the_page_reset_is_the_signed_operator_reset(tmp_path):
         for v in views.values():
             v.stop()
         bridge.close()
+
+
+def test_installed_package_has_the_page_and_both_commands():
+    """The page's files are package data of the INSTALLED hexo_motion (no CDN, no source tree), and
+    both commands are where `ros2 run hexo_motion <exe>` looks."""
+    import pathlib
+
+    import hexo_motion.operator_view.server as server_module
+    pytest.importorskip("ament_index_python")
+    from ament_index_python.packages import get_package_prefix
+    static = pathlib.Path(server_module.__file__).parent / "static"
+    for name in ("index.html", "app.js", "style.css", "vendor/uPlot.iife.min.js", "vendor/uPlot.min.css",
+                 "vendor/uPlot.LICENSE", "vendor/README.md"):
+        assert (static / name).is_file(), name
+    assert "MIT" in (static / "vendor" / "uPlot.LICENSE").read_text()
+    html = (static / "index.html").read_text()
+    assert "//" not in "".join(line for line in html.splitlines() if "<script" in line or "stylesheet" in line)
+    prefix = pathlib.Path(get_package_prefix("hexo_motion"))
+    for exe in ("operator_view", "hexo-view"):
+        assert (prefix / "lib" / "hexo_motion" / exe).is_file(), exe

@@ -1,7 +1,8 @@
 """`ros2 run hexo_motion operator_view`: the operator's page, live, in a browser.
 
 Thin shell: subscribes to the graph's topics (operator_view.core.TOPICS; high-rate ones best
-effort, so the view can never slow the command path), feeds operator_view.core.ViewCore with the
+effort, so the view can never slow the command path; the safety inputs are subscribed first, so
+the executor serves them first), feeds operator_view.core.ViewCore with the
 node clock's time of arrival, and serves the page with operator_view.server.ViewServer (aiohttp in
 a thread next to the executor): a snapshot at `rate` Hz over a websocket, and at once when the
 safety state changes.
@@ -44,6 +45,8 @@ BEST_EFFORT = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=
 RELIABLE = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 STATUS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ORDER = ["status", "command_sent", "diagnostics", "reference", "gait_event", "adaptation", "weights", "phase",
+         "joint_state"]
 QOS = {"joint_state": BEST_EFFORT, "reference": BEST_EFFORT, "phase": BEST_EFFORT, "command_sent": BEST_EFFORT,
        "gait_event": RELIABLE, "adaptation": RELIABLE, "weights": RELIABLE, "diagnostics": RELIABLE,
        "status": STATUS}
@@ -92,8 +95,12 @@ class OperatorViewNode(Node):
         self.core.reset_available = (problem is None, problem or "")
         if problem:
             self.get_logger().warning(f"operator reset disabled: {problem}")
-        for kind, (_, type_name) in TOPICS.items():
-            self.create_subscription(message_class(type_name), p[f"{kind}_topic"],
+        # Safety inputs first: the executor serves ready subscriptions in creation order, so a
+        # status does not wait behind a backlog of joint samples on a busy machine. (Deserializing
+        # only every few ms from raw subscriptions was measured: it costs MORE CPU, the executor's
+        # per-message overhead dominates.)
+        for kind in sorted(TOPICS, key=ORDER.index):
+            self.create_subscription(message_class(TOPICS[kind][1]), p[f"{kind}_topic"],
                                      lambda msg, k=kind: self._on(k, msg), QOS[kind])
         self.server = ViewServer(self.snapshot, kind="live", host=p["host"], port=int(p["port"]), rate=float(p["rate"]),
                                  allow_remote=bool(p["allow_remote"]), reset=self.reset,
