@@ -257,10 +257,13 @@ def _start(r):
         f"no commands after the reset\n{r.tail()}"
 
 
-def _stays_stopped(r, reason, seconds=1.0):
-    """Safe stop with `reason` seen; with everything healthy again, no command frame for `seconds`."""
+def _stays_stopped(r, reason, seconds=1.0, restore=None):
+    """Safe stop with `reason` seen; with everything healthy again (`restore()` first, if given),
+    no command frame for `seconds`; then the operator reset starts the commands again."""
     assert vcanutil.wait_until(lambda: any(f[2] == reason for f in r.exo.since(time.monotonic() - scaled(5.0), "SAFE_STOP")),
                                scaled(5.0)), f"no safe stop {reason}\n{r.tail()}"
+    if restore is not None:
+        restore()
     r.exo.send_sensors, r.exo.frozen, r.exo.follow = True, False, True
     r.op.mode = "signed"
     time.sleep(scaled(0.3))
@@ -297,7 +300,9 @@ def test_tracking_error_stops_and_stays_stopped_until_reset(rig):
     rig.exo.follow = False  # the joints do not move ...
     rig.op.position = [HOME[0] + 0.6, HOME[1] + 0.6, HOME[2] + 0.6, HOME[3] + 0.6]  # ... while commanded away
     try:
-        _stays_stopped(rig, "TRACKING_ERROR")
+        # back to a reference where the joints are before the reset: a drive simulated in the slow VM
+        # reads the commands too late to follow a fast move (it would trip TRACKING_ERROR again)
+        _stays_stopped(rig, "TRACKING_ERROR", restore=lambda: setattr(rig.op, "position", list(HOME)))
     finally:
         rig.op.position = list(HOME)
 
