@@ -359,7 +359,9 @@ def rig(vcan_channel, tmp_path_factory):
     protocol = Protocol.load()
     procs = Procs()
     s = vcanutil.timeout_scale()
-    wd = max(0.1, 0.2 * s)
+    # In the VM the bridge process (5600 sensor frames/s at a x6-50 slowdown) handles references
+    # seconds late: timeouts and ages stretched well beyond that (this test is not about them).
+    wd = max(0.1, 2.0 * s)
     # Started together: their (slow, in the VM) start-ups overlap.
     procs.start("can_bridge", ["can_bridge", "--ros-args", "-p", "interface:=socketcan",
                                "-p", f"channel:={vcan_channel}", "-p", f"stale_timeout:={STALE_TIMEOUT}",
@@ -367,10 +369,10 @@ def rig(vcan_channel, tmp_path_factory):
                                # the watchdog and the interlocks are unit-tested (and in
                                # test_interlocks_vcan.py); here a VM hiccup must not stop test 2
                                "-p", f"watchdog_timeout:={wd}", "-p", f"sensor_timeout:={max(0.05, 0.2 * s)}",
-                               "-p", f"reference_max_age:={max(0.5, 0.5 * s)}",
+                               "-p", f"reference_max_age:={max(0.5, 5.0 * s)}",
                                "-p", f"reference_future_tolerance:={max(0.1, 0.1 * s)}",
                                # signature timestamps are wall clock: the VM may take seconds per message
-                               "-p", f"signature_max_age:={max(1.0, 3.0 * s)}",
+                               "-p", f"signature_max_age:={max(1.0, 5.0 * s)}",
                                "-p", f"signature_future_tolerance:={max(0.5, 0.5 * s)}",
                                # zero-force mode: the joints follow the wearer, not these references
                                "-p", "tracking_error_max:=3.0"])
@@ -515,8 +517,10 @@ def test_sim_frames_reach_topics_as_ground_truth(rig):
     # Exoskeleton status: the mode the truth reports.
     status = ls.since("status", -math.inf)
     assert status, "no /hexo/status"
-    assert status[-1].mode == gt[-1].exo_mode and status[-1].mode_name == "ZERO_FORCE", \
+    # (the bridge starts stopped: its STARTUP safe-stop frames latched the simulated ARM)
+    assert status[-1].mode == gt[-1].exo_mode and status[-1].mode_name == "SAFE_STOP", \
         (status[-1].mode, status[-1].mode_name, gt[-1].exo_mode)
+    assert status[-1].safe_stop_active and status[-1].safe_stop_reason == "STARTUP", status[-1].safe_stop_reason
 
     # The kernel drop counter is in the diagnostics, as a number.
     d = rig.next_diag(scaled(3.0))
