@@ -268,6 +268,19 @@ def test_tracking_error_beyond_bound_for_longer_than_time_stops():
     assert r2.core.watchdog.state == "ACTIVE"
 
 
+def test_tracking_error_is_no_fault_while_the_arm_is_in_zero_force():
+    """In ZERO_FORCE the drives apply no position control (the joint follows the wearer): the
+    same error that trips in ASSIST, or before the ARM reported its mode, does not trip there."""
+    r = Rig(tracking_error_max=0.2, tracking_error_time=0.1)
+    r.start()
+    r.core.watchdog.drives_tracking = False              # as set from an EXO_STATUS frame, mode ZERO_FORCE
+    r.run(0.5, pos=[0.6, 0.2, 0.1, 0.2])
+    assert r.core.watchdog.state == "ACTIVE"
+    r.core.watchdog.drives_tracking = True               # ASSIST: the same error is a fault
+    r.run(0.3, pos=[0.6, 0.2, 0.1, 0.2])
+    assert r.core.watchdog.safe_stop_reason == "TRACKING_ERROR"
+
+
 def test_link_down_up_and_bus_off_latch():
     r = Rig()
     r.start()

@@ -231,6 +231,7 @@ class BridgeCore:
         s.battery_voltage = float(v[st.signal("battery_voltage")])
         s.temperature = float(v[st.signal("temperature")])
         s.command_timeouts = int(v[st.signal("command_timeouts")])
+        self.watchdog.drives_tracking = s.mode_name == "ASSIST"
         self._publish_status(stamp)
 
     def _on_heartbeat(self, d, stamp, now) -> None:

@@ -27,7 +27,9 @@ Safe-stop causes (HLC_SAFE_STOP.reason names), checked every tick while ACTIVE, 
   SENSOR_STALE       an encoder or torque frame of a commanded joint older than `sensor_timeout`
                      (a frame whose counter does not advance does not count as fresh)
   TRACKING_ERROR     |commanded - measured position| > `tracking_error_max` on some joint for longer
-                     than `tracking_error_time`
+                     than `tracking_error_time`, while the ARM reports a tracking mode (ASSIST) or has
+                     not reported its mode yet (in ZERO_FORCE the joint follows the wearer, not the
+                     command: no fault)
   REFERENCE_AGE      no valid reference for `timeout`, and the last rejects were for their stamp age
   INVALID_REFERENCE  no valid reference for `timeout`, and invalid ones arrived in that time
   REFERENCE_TIMEOUT  no valid reference for `timeout`
@@ -194,6 +196,11 @@ class CommandWatchdog:
         self._last_tick = None
         self._last_cmd_tick = None
         self._track_since = None
+        # The ARM's mode (EXO_STATUS): the drives follow the commanded position only in a tracking
+        # mode (ASSIST). In ZERO_FORCE they apply no position control, the joint follows the
+        # wearer, and a commanded-vs-measured error is no fault. None = no status frame yet
+        # (checked, the conservative choice).
+        self.drives_tracking: bool | None = None
         self.last_command = None  # (positions, velocities) of the last frames sent
         # counters (all keyed by a bounded set of reasons)
         self.valid_count = 0
@@ -309,7 +316,8 @@ class CommandWatchdog:
 
     def _tracking_problem(self, now: float) -> tuple[str, str] | None:
         meas = self._measured()
-        if self.last_command is None or meas is None:
+        if self.last_command is None or meas is None or self.drives_tracking is False:
+            self._track_since = None
             return None
         err = np.abs(self.last_command[0] - meas)
         worst = int(np.argmax(err))
