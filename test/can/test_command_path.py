@@ -40,6 +40,8 @@ class Rig:
 
         self.core = BridgeCore(self.proto, Sink(), self._send, clock=lambda: self.t, **kw)
         self.q = [0.1, 0.2, 0.1, 0.2]
+        self.rx_clock_lag = 0.0       # how far the clock read by the receive path lags the frames' stamps
+        self.stamp_ahead = 0.0        # how far the frames' stamps lie ahead of the clock
 
     def _send(self, fid, data):
         self.sent.append((self.t, fid, bytes(data)))
@@ -56,7 +58,8 @@ class Rig:
                     vals = self.sensor_proto.decode(fid, data).values
                     vals = {**vals, "counter": counter}
                     data = self.sensor_proto.encode(spec.name, vals)
-                self.core.handle(can.Message(arbitration_id=fid, data=data, is_extended_id=False), now=self.t)
+                self.core.handle(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                             timestamp=self.t + self.stamp_ahead), now=self.t - self.rx_clock_lag)
 
     def ref(self, pos, vel=None, status=0, stamp=None):
         return self.core.on_reference(NAMES, pos, vel or [0.0] * 4, status, now=self.t,
@@ -279,6 +282,33 @@ def test_tracking_error_is_no_fault_while_the_arm_is_in_zero_force():
     r.core.watchdog.drives_tracking = True               # ASSIST: the same error is a fault
     r.run(0.3, pos=[0.6, 0.2, 0.1, 0.2])
     assert r.core.watchdog.safe_stop_reason == "TRACKING_ERROR"
+
+
+@pytest.mark.parametrize("stamps_on_clock, survives", [(True, True), (False, False)])
+def test_sensor_freshness_from_the_frames_own_stamps_when_they_share_the_clock(stamps_on_clock, survives):
+    """A process whose clock lags the frames (simulator and bridge in one process on simulated
+    time; the receive thread read the clock before the /clock update): with the frames' own stamps
+    (kernel stamps on the node clock's time base) fresh frames stay fresh; judged by the lagging
+    receive-time clock, the same frames look 30 ms old and trip."""
+    r = Rig(frame_stamps_on_clock=stamps_on_clock)
+    r.start()
+    r.rx_clock_lag = 0.03
+    r.run(0.2)
+    assert (r.core.watchdog.state == "ACTIVE") is survives, r.core.watchdog.safe_stop_text
+    if not survives:
+        assert r.core.watchdog.safe_stop_reason == "SENSOR_STALE"
+
+
+def test_sensor_frames_stamped_far_ahead_count_as_measured_at_most_the_tolerance_after_receipt():
+    from hexo_can_bridge.core import FUTURE_STAMP_TOLERANCE
+    r = Rig(frame_stamps_on_clock=True)
+    r.start()
+    r.stamp_ahead = 100.0                        # stamps 100 s ahead of the clock
+    r.run(0.01)
+    states = r.run(FUTURE_STAMP_TOLERANCE + 0.05, sensors=False)     # then the sensors fall silent
+    assert r.core.watchdog.safe_stop_reason == "SENSOR_STALE"
+    # stopped once the tolerance plus the sensor timeout had passed, not 100 s later
+    assert states.index("SAFE_STOP") * 0.005 <= FUTURE_STAMP_TOLERANCE + r.core.watchdog.sensors.timeout + 0.01
 
 
 def test_link_down_up_and_bus_off_latch():

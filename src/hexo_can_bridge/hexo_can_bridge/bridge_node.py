@@ -73,6 +73,7 @@ from sensor_msgs.msg import Imu, JointState
 from hexo_common.joint_limits import JointLimitsError
 from hexo_common.ros_limits import declare_joint_limits
 from hexo_common.ros_signing import SigningKeyError, verifier_from_node
+from hexo_common.timeconv import seconds_to_sec_nanosec
 
 from .bus_io import BusIO
 from .core import BridgeCore
@@ -88,8 +89,8 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
 def _time_msg(t: float):
     from builtin_interfaces.msg import Time
 
-    sec = int(t)
-    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    sec, nanosec = seconds_to_sec_nanosec(t)          # carries at the second boundary
+    return Time(sec=sec, nanosec=nanosec)
 
 
 class RosSink:
@@ -226,7 +227,10 @@ class CanBridgeNode(Node):
         self.sink = RosSink(self, self.protocol)
         self.core = BridgeCore(self.protocol, self.sink, self.io.send, stale_timeout=stale, watchdog_timeout=wd,
                                limits=limits, clock=self.now_s, log=log.warning, unknown_ids_top=top,
-                               command_period=cmd_period if cmd_period > 0 else None, **interlocks)
+                               command_period=cmd_period if cmd_period > 0 else None,
+                               # kernel frame stamps share the node clock's time base (system time, or
+                               # the simulator's time in demo.sim_host): sensor freshness from them
+                               frame_stamps_on_clock=self.stamp_source == "kernel", **interlocks)
         self.sink.watchdog = self.core.watchdog
         self.command_period = self.core.watchdog.command_period
         self.create_subscription(JointReference, self.topic("reference_topic", m.reference_topic),

@@ -18,6 +18,7 @@ link reported down (`set_link_up(False)`) trips LINK_LOST, bus-off trips BUS_OFF
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Callable, Protocol as TypingProtocol
 
@@ -104,16 +105,29 @@ class Sink(TypingProtocol):
     def status(self, s: StatusSample) -> None: ...
 
 
+#: s a sensor frame's own stamp may lie ahead of the clock and still count as "measured then"
+#: (frame_stamps_on_clock): a process whose clock updates lag the frames (a simulator and the bridge
+#: sharing a process on simulated time) sees fresh frames as fresh; a frame stamped further ahead
+#: counts as measured at most this far after its receipt.
+FUTURE_STAMP_TOLERANCE = 0.1
+
+
 class BridgeCore:
     """Receive-side routing + the command watchdog, for one Protocol."""
 
     def __init__(self, protocol: Protocol, sink: Sink, send: Callable[[int, bytes], bool], *,
                  stale_timeout: float = 0.05, watchdog_timeout: float = 0.1, limits: JointLimits | None = None,
                  clock=time.monotonic, log: Callable[[str], None] | None = None, unknown_ids_top: int = 16,
-                 **interlocks):
+                 frame_stamps_on_clock: bool = False, **interlocks):
         """`interlocks`: keyword arguments of CommandWatchdog (command_period, sensor_timeout,
         frozen_repeats, tracking_error_max, tracking_error_time, reference_max_age,
-        reference_future_tolerance). `limits` default: default_limits()."""
+        reference_future_tolerance). `limits` default: default_limits().
+        `frame_stamps_on_clock`: the frames' own timestamps are on the time base of `clock` (the
+        kernel's receive time and the system clock; a simulator stamping simulated time and a node on
+        that simulated time): a sensor frame is then fresh from its own stamp (the instant it was
+        measured; never later than receipt + FUTURE_STAMP_TOLERANCE), not from when this process got
+        round to it. Otherwise from the receive time on `clock`."""
+        self.frame_stamps_on_clock = bool(frame_stamps_on_clock)
         self.p = protocol
         self.sink = sink
         self.clock = clock
@@ -194,11 +208,18 @@ class BridgeCore:
             values = tuple(d.values[s] for s in signals)
             if tracker is not None:
                 sensors, joint, kind = tracker
-                sensors.on_frame(joint, kind, d.counter, now, values[0] if kind == "enc" else None)
+                sensors.on_frame(joint, kind, d.counter, self._measured_at(stamp, now),
+                                 values[0] if kind == "enc" else None)
             vals = asm.update(slot, values)
             if vals is not None:
                 emit(vals, stamp)
         return handler
+
+    def _measured_at(self, stamp, now: float) -> float:
+        """When a sensor frame's value was measured, on the clock of the interlocks (see __init__)."""
+        if self.frame_stamps_on_clock and isinstance(stamp, float) and math.isfinite(stamp):
+            return min(stamp, now + FUTURE_STAMP_TOLERANCE)
+        return now
 
     def _emit_joint_state(self, vals, stamp) -> None:
         n = len(vals) // 2
