@@ -98,6 +98,12 @@ def assert_same(a, b, path="msg"):
         assert set(a) == set(b), f"{path}: fields {sorted(a)} != {sorted(b)}"
         for k in a:
             assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list) != isinstance(b, list) and [a, b][isinstance(b, list)] and \
+            len([a, b][isinstance(b, list)]) == 1 and isinstance([a, b][isinstance(a, list)], int):
+        # A uint8[] of one element: one reader gives bytes (plain view: the int, as for a `byte`
+        # scalar), another a list; the same value either way.
+        lst, scalar = (a, b) if isinstance(a, list) else (b, a)
+        assert lst[0] == scalar, f"{path}: {a!r} != {b!r}"
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{path}: {a!r} != {b!r}"
         for i, (x, y) in enumerate(zip(a, b)):

@@ -23,7 +23,7 @@ def share_text(type_name):
 @pytest.mark.parametrize("root, deps", [
     ("sensor_msgs/Imu", ["geometry_msgs/Quaternion", "geometry_msgs/Vector3", "std_msgs/Header",
                          "builtin_interfaces/Time"]),
-    ("hexo_msgs/ProMPWeights", ["std_msgs/Header", "builtin_interfaces/Time"]),
+    ("hexo_msgs/ProMPWeights", ["hexo_msgs/Signature", "std_msgs/Header", "builtin_interfaces/Time"]),
     # Depth first, sorted per file, each type once (Quaternion is reached twice, Vector3 once).
     ("nav_msgs/Odometry", ["geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose",
                            "geometry_msgs/Point", "geometry_msgs/Quaternion",

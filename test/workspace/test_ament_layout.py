@@ -47,8 +47,8 @@ def test_the_workspace_declares_its_nodes():
 def test_config_is_installed_with_the_packages():
     share = pathlib.Path(get_package_share_directory("hexo_motion")) / "config"
     repo_config = pathlib.Path(__file__).resolve().parents[2] / "config"
-    expected = sorted(p.name for p in repo_config.iterdir() if p.is_file())
-    assert sorted(p.name for p in share.iterdir()) == expected
+    expected = sorted(str(p.relative_to(repo_config)) for p in repo_config.rglob("*") if p.is_file())
+    assert sorted(str(p.relative_to(share)) for p in share.rglob("*") if p.is_file()) == expected
 
 
 def test_launch_file_starts_only_installed_executables():
