@@ -5,9 +5,11 @@ PI^BB adapter, each a process over DDS) with the drives enabled the way the demo
 it (hexo_motion.demo.operator: a signed reset), plus the operator_view node started WITHOUT a
 command key. The page must (1) receive data for all four joints, both legs' phase and the
 adaptation; (2) show SAFE STOP within 200 ms of the /hexo/status message that reports the bridge's
-safe stop (caused by killing the generator: no references -> REFERENCE_TIMEOUT); (3) refuse the
+safe stop (caused by killing the generator: no references -> REFERENCE_TIMEOUT; the median of
+EVENTS such stops, each reported, none over 1 s); (3) refuse the
 reset button, with the reason, because this view has no key. Screenshots go to the pytest tmp dir
-(and, with HEXO_UPDATE_DOCS_IMG=1, docs/img/operator_view.png).
+(and, with HEXO_UPDATE_DOCS_IMG=1, docs/img/operator_view.png); (4) this session's recorded bag
+opens in the bag view (ACTIVE in it, SAFE STOP at its end, the data).
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from view_browser import chrome, save_screenshot
 pytestmark = pytest.mark.ros
 
 ALL = ["left_hip", "left_knee", "right_hip", "right_knee"]
+EVENTS = 1          # safe stops measured (more: the generator killed, restarted, the drives enabled again)
 
 
 def stopped(msg) -> bool:
@@ -123,6 +126,11 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
                                 {"model_file": str(view_model), "stale_timeout": 0.3}),
              "adapter": start(view_env, logs, "hexo_motion", "pibb_adapter",
                               {"model_file": str(view_model), "state_file": str(logs / "adapter_state.json"), "seed": 3})}
+    # the session's bag, for the bag view at the end (the view's topics, on the simulated clock)
+    from hexo_motion.operator_view.core import TOPICS
+    procs["recorder"] = NodeProcess.node("hexo_motion", "recorder", logs, view_env,
+                                         args=["-o", str(tmp_path / "session_bag"), "--use-sim-time",
+                                               "--topics", *[topic for topic, _ in TOPICS.values()]])
     listener = StatusListener(view_env)
     driver = None
     report = {}
@@ -135,7 +143,8 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         # get enabled.
         driver = chrome(tmp_path / "chromium-profile")
         driver.get(url)
-        wait_js(driver, "hexoState.connected && hexoState.session && hexoState.session.kind === 'live'", 20, "a live link")
+        wait_js(driver, "hexoState.connected && hexoState.session && hexoState.session.kind === 'live' && "
+                        "hexoState.messages > 0", 20, "a live link")
         assert js(driver, "hexoState.safety.state") == "NO STATUS"
         # sim + bridge (integration.conftest.sim_host's process) with the bridge's interlocks relaxed
         # (x3-5 in time, tracking error 1.5 rad): on the shared, busy 2-core test machine a starved
@@ -188,8 +197,12 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         # safe stop: kill the generator; the bridge stops on the reference timeout. A trial in which
         # the graph stopped on its own just before the kill (a busy machine) is run again with a
         # new generator.
-        enable_attempts = 0
-        for trial in range(3):
+        enable_attempts, events, trials = 0, [], 0
+        while len(events) < EVENTS:
+            trials += 1
+            if trials > EVENTS + 3:
+                raise AssertionError(f"the graph stopped on its own before too many kills: {events}, "
+                                     f"{js(driver, 'hexoState.safety.history')}")
             for attempt in range(6):
                 enable_attempts += 1
                 if procs["operator"].wait(90) is not None and active_for(driver, 0.5):
@@ -198,20 +211,19 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
                                                        label=f"operator_{enable_attempts + 1}", args=["--timeout", "30"])
             else:
                 raise AssertionError(f"the drives never stayed enabled for 0.5 s: {js(driver, 'hexoState.safety.history')}")
-            if trial == 0:
+            if trials == 1:
                 save_screenshot(driver, tmp_path / "live_active.png", docs_name="operator_view.png")
             before = listener.since(time.time() - 1.0)
             t_kill = time.time()
             procs["generator"].proc.kill()
-            if not before or stopped(before[-1][1]):
-                valid = False
-            else:
+            event = None
+            if before and not stopped(before[-1][1]):
                 end, t_poll = time.monotonic() + 20.0, None
                 while time.monotonic() < end:
                     if js(driver, "hexoState.safety.state") == "SAFE STOP":
                         t_poll = time.time()
                         break
-                    time.sleep(0.005)
+                    time.sleep(0.02)      # each poll is a WebDriver round trip: more often only loads the page
                 if t_poll is None:
                     seen = [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason, m.mode_name)
                             for a, m in listener.since(t_kill)]
@@ -226,33 +238,41 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
                          if stopped(m) and not stopped(p) and a >= t_kill - 0.05]
                 page = [h for h in js(driver, "hexoState.safety.history")
                         if h["state"] == "SAFE STOP" and h["at"] >= 1000 * (t_kill - 0.05)]
-                valid = bool(flips and page)
-            if valid:
-                break
-            procs["generator"] = start(view_env, logs, "hexo_motion", "promp_generator",
-                                       {"model_file": str(view_model), "stale_timeout": 0.3})
-            procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env,
-                                                   label=f"operator_trial_{trial + 2}", args=["--timeout", "60"])
-        else:
-            raise AssertionError(f"the graph stopped on its own before every kill: {js(driver, 'hexoState.safety.history')}")
-        report["enable_attempts"], report["trials"] = enable_attempts, trial + 1
-        t_status, msg = flips[0]
-        safety = js(driver, "hexoState.safety")
-        report["safe_stop_reason"] = msg.safe_stop_reason or msg.mode_name
-        report["latency_page_ms"] = round(page[0]["at"] - 1000 * t_status, 1)
-        report["latency_polled_ms"] = round(1000 * (t_poll - t_status), 1)
-        report["kill_to_status_ms"] = round(1000 * (t_status - t_kill), 1)
+                if flips and page:
+                    t_status, msg = flips[0]
+                    event = {"reason": msg.safe_stop_reason or msg.mode_name,
+                             "latency_page_ms": round(page[0]["at"] - 1000 * t_status, 1),
+                             "latency_polled_ms": round(1000 * (t_poll - t_status), 1),
+                             "kill_to_status_ms": round(1000 * (t_status - t_kill), 1)}
+                    # the page names the cause: the bridge's reason, or the exoskeleton's own stop
+                    # (its ARM times out on the missing commands about as fast)
+                    assert (page[0]["reason"].startswith(msg.safe_stop_reason or "\0")
+                            or page[0]["reason"].startswith("exoskeleton SAFE_STOP")), (page[0], msg)
+                    events.append(event)
+            if len(events) == 1 and event is not None:
+                save_screenshot(driver, tmp_path / "live_safe_stop.png")
+            if len(events) < EVENTS:       # a new generator, the drives enabled again
+                procs["generator"] = start(view_env, logs, "hexo_motion", "promp_generator",
+                                           {"model_file": str(view_model), "stale_timeout": 0.3})
+                procs["operator"] = NodeProcess.module("hexo_motion.demo.operator", logs, view_env,
+                                                       label=f"operator_trial_{trials + 1}", args=["--timeout", "60"])
+        report.update(enable_attempts=enable_attempts, trials=trials, events=events)
+        page_ms = sorted(e["latency_page_ms"] for e in events)
+        polled_ms = sorted(e["latency_polled_ms"] for e in events)
+        report["latency_page_ms_median"], report["latency_page_ms_max"] = page_ms[len(page_ms) // 2], page_ms[-1]
+        report["latency_polled_ms_median"] = polled_ms[len(polled_ms) // 2]
         print("\n[operator view live] " + json.dumps(report))
         (tmp_path / "live_report.json").write_text(json.dumps(report, indent=1))
-        evidence = {"page_history": js(driver, "hexoState.safety.history")[-8:],
-                    "statuses_after_kill": [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason,
-                                             m.mode_name) for a, m in listener.since(t_kill)][:40]}
+        evidence = {"page_history": js(driver, "hexoState.safety.history")[-12:],
+                    "statuses_after_last_kill": [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason,
+                                                  m.mode_name) for a, m in listener.since(t_kill)][:40]}
         (tmp_path / "live_evidence.json").write_text(json.dumps(evidence, indent=1))
-        assert report["latency_page_ms"] < 200.0, (report, evidence)
-        assert report["latency_polled_ms"] < 200.0 + 100.0, report      # + the poll's own round trips
-        if msg.safe_stop_active:
-            assert page[0]["reason"].startswith(msg.safe_stop_reason), (page[0], msg.safe_stop_reason)
-        save_screenshot(driver, tmp_path / "live_safe_stop.png")
+        # Within 200 ms: the median of EVENTS safe stops (one busy moment of this shared 2-core
+        # machine can stall the browser or the view for longer; every event is reported), and no
+        # event slower than a second.
+        assert report["latency_page_ms_median"] < 200.0, (report, evidence)
+        assert report["latency_polled_ms_median"] < 200.0 + 100.0, report    # + the 20 ms polls and round trips
+        assert report["latency_page_ms_max"] < 1000.0, report
 
         # (3) the reset button of a view without a key: confirmation, then refused with the reason
         note = driver.find_element("id", "reset-note").text
@@ -272,6 +292,25 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         assert js(driver, "hexoState.safety.state") == "SAFE STOP"
         save_screenshot(driver, tmp_path / "live_reset_refused.png")
         assert js(driver, "hexoState.errors.length") == 0, js(driver, "hexoState.errors")
+
+        # (4) this session's bag in the bag view: ACTIVE somewhere, SAFE STOP at the end, the data
+        assert procs["recorder"].stop() == 0, procs["recorder"].log_tail()
+        from hexo_motion.operator_view.bag_view import BagSession, load_bag
+        events, topics, skipped = load_bag(str(tmp_path / "session_bag"))
+        assert {"joint_state", "reference", "phase", "status", "command_sent", "adaptation"} <= set(topics)
+        session = BagSession(events, skipped=skipped)
+        assert 1.0 < session.duration < 600.0, (session.duration, session.skipped)
+        states = []
+        for k in range(201):
+            session.seek(k * session.duration / 200)
+            states.append(session.snapshot()["safety"]["state"])
+        session.seek(session.duration)
+        end = session.snapshot()
+        assert "ACTIVE" in states and end["safety"]["state"] == "SAFE STOP", states
+        assert all(end["adaptation"][leg]["update"] for leg in ("left", "right"))
+        assert all(end["joints"][j]["measured_count"] > 100 for j in ALL)
+        report["bag_seconds"], report["bag_messages"] = round(session.duration, 1), len(events)
+        print("[operator view live] session bag: " + json.dumps({k: report[k] for k in ("bag_seconds", "bag_messages")}))
     finally:
         if driver is not None:
             driver.quit()

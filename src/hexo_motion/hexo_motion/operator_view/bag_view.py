@@ -26,6 +26,7 @@ from .server import ViewServer, check_bind
 
 CHECKPOINT = 2.0          # s of bag time between core checkpoints
 RATES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+OUTLIER = 86400.0         # s from the median log time beyond which a message is on another clock
 
 
 class BagSession:
@@ -164,6 +165,16 @@ def load_bag(path: str, overrides: dict | None = None):
     for m, msg in reader.typed_messages(list(chosen)):
         if msg is not None:
             events.append((m.log_time * 1e-9, chosen[m.topic], msg))
+    # A recorder on simulated time stamps what it got before the first /clock with another clock
+    # (0 or wall time): messages more than a day away from the bag's median time are left out.
+    if events:
+        times = sorted(e[0] for e in events)
+        median = times[len(times) // 2]
+        kept = [e for e in events if abs(e[0] - median) <= OUTLIER]
+        if len(kept) < len(events):
+            skipped["other_clock"] = (f"{len(events) - len(kept)} messages stamped more than {OUTLIER:.0f} s from the "
+                                      f"bag's median time (recorded before the simulated clock started?) left out")
+        events = kept
     return events, {kind: name for name, kind in chosen.items()}, skipped
 
 
