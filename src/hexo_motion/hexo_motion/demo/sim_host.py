@@ -30,7 +30,14 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="simulated seconds (0 = until stopped)")
     ap.add_argument("--rate", type=float, default=1.0, help="simulated seconds per wall second (0 = unpaced)")
     ap.add_argument("--channel", default="hexo_demo")
+    ap.add_argument("--sensor-timeout", type=float, default=0.05,
+                    help="the bridge's sensor interlock in this shared process (simulated s; default 0.05)")
+    ap.add_argument("--watchdog-timeout", type=float, default=0.3,
+                    help="the bridge's reference watchdog and max reference age (simulated s; default 0.3)")
     args, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    # Several busy threads (simulator, bridge receive and transmit, executor) in one process: hand
+    # the GIL over every 1 ms instead of every 5 ms, so the bridge's threads wait less for it.
+    sys.setswitchinterval(0.001)
     rclpy.init(args=[sys.argv[0], *rest])
     # Always on simulated time: the simulator publishes /clock and stamps every frame with the
     # instant it describes, so a CPU hiccup delays messages but never distorts their time base
@@ -40,7 +47,17 @@ def main(argv=None) -> int:
         # Every age check of the bridge (watchdog, stale sensors, reference age) runs on its node
         # clock, i.e. on simulated time here: no timeout is scaled by the rate by hand. The command
         # signing key comes from $HEXO_KEY_FILE (the demo sets it to its per-run key).
-        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel")])
+        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel"),
+        # The simulator and the bridge share this Python process (and its GIL) on a 2-core machine:
+        # the bridge's receive thread can lag the simulator's frames by 10-20 ms of simulated time,
+        # which the real bridge's 10 ms sensor interlock would call a dead sensor. Here it is 50 ms
+        # (said in the README; the real bridge keeps its default, tested in test/can and test/vcan).
+        Parameter("sensor_timeout", value=args.sensor_timeout),
+        # Likewise the reference path: ten Python processes on 2 cores stall the generator or this
+        # executor for 100-200 ms of simulated time now and then (issue 10, real time), and every
+        # safe stop is latched: the demo's graph runs with 0.3 s (real bridge default: 0.1 s).
+        Parameter("watchdog_timeout", value=args.watchdog_timeout),
+        Parameter("reference_max_age", value=args.watchdog_timeout)])
     sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
                    "mode": args.mode, "duration": args.duration, "real_time": False,
                    "rate": args.rate, "publish_clock": True,
