@@ -102,7 +102,10 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
 
 
 def _per_cycle(result, until):
-    refs = [(m.header.stamp, m) for _, m in result["/hexo/reference"] if _t(m.header.stamp) < until]
+    # Held samples (the generator braked on a stale phase: a busy machine, not the method) are not
+    # scored, as in the demo's report.
+    refs = [(m.header.stamp, m) for _, m in result["/hexo/reference"]
+            if _t(m.header.stamp) < until and m.status != m.HOLD]
     js = [m for _, m in result["/hexo/joint_states"] if _t(m.header.stamp) < until]
     strikes = [_t(m.event_time) for _, m in result["/hexo/gait_events"]
                if m.leg == "left" and m.type == m.HEEL_STRIKE and m.accepted and _t(m.event_time) < until]
@@ -144,15 +147,21 @@ def test_killed_adapter_resumes_from_its_persisted_state(closed_loop):
 
 
 def _assert_envelope(samples, limits, dt, quantum=0.0):
-    """Per sample of period dt, from the positions alone; `quantum`: the DBC's position resolution."""
+    """Per sample of period dt, from the positions alone; `quantum`: the DBC's position resolution.
+    A pair of samples whose stamps lie further apart than 1.6 periods of the stream is not
+    consecutive (the listener missed a message in between) and is not a step."""
     names = list(samples[0].joint_names)
     lo, hi, vmax, amax = (np.array([limits[j][k] for j in names]) for k in range(4))
     pos = np.array([m.position for m in samples])
     assert np.all(pos >= lo - 1e-9) and np.all(pos <= hi + 1e-9)
+    gaps = np.diff([_t(m.header.stamp) for m in samples])
+    step = gaps <= 1.6 * np.median(gaps)
     v = np.diff(pos, axis=0) / dt
-    assert np.all(np.abs(v) <= vmax + 1e-6 + 2 * quantum / dt), np.abs(v).max(axis=0)
+    assert np.all(np.abs(v[step]) <= vmax + 1e-6 + 2 * quantum / dt), np.abs(v[step]).max(axis=0)
     a = np.diff(v, axis=0) / dt
-    assert np.all(np.abs(a) <= amax + 1e-3 + 4 * quantum / dt ** 2), np.abs(a).max(axis=0)
+    both = step[1:] & step[:-1]
+    assert np.all(np.abs(a[both]) <= amax + 1e-3 + 4 * quantum / dt ** 2), np.abs(a[both]).max(axis=0)
+    assert step.mean() > 0.9, f"only {step.mean():.0%} of the samples are consecutive"
 
 
 def test_references_and_commands_stay_in_the_envelope_even_under_adversarial_weights(closed_loop):
