@@ -298,3 +298,15 @@ def test_core_server_and_bag_view_import_no_rclpy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_bag_session_checkpoints_stay_few_across_a_gap_in_bag_time():
+    """A message stamped a year before the rest (a recorder on simulated time before the clock
+    started) must not make a checkpoint per 2 s of the empty span between."""
+    from types import SimpleNamespace
+
+    from hexo_motion.operator_view.bag_view import BagSession
+    events = [(0.0, "unknown_kind", SimpleNamespace())] + [(3.15e7 + k * 0.5, "unknown_kind", SimpleNamespace())
+                                                             for k in range(20)]
+    session = BagSession(events)
+    assert len(session._checkpoints) < 20

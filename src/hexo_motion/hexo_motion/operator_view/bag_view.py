@@ -65,7 +65,9 @@ class BagSession:
             self._checkpoints.append((next_cp, i, self._copy(core)))
             if i >= len(self.events):
                 break
-            next_cp += CHECKPOINT
+            # Across a gap in the bag the state does not change until its next message: no
+            # checkpoint per 2 s of nothing (a stray stamp far from the rest would make millions).
+            next_cp = max(next_cp + CHECKPOINT, self.events[i][0])
 
     def _copy(self, core: ViewCore) -> ViewCore:
         # the model is immutable: share it instead of copying it into every checkpoint
