@@ -191,7 +191,9 @@ def main(argv=None) -> int:
 
         rclpy.init()
         node = rclpy.create_node("can_bench")
-        node.stamp = lambda t: __import__("hexo_can_bridge.bridge_node", fromlist=["_time_msg"])._time_msg(t)
+        from .bridge_node import _time_msg
+        node.stamp = node.node_time_msg = _time_msg          # what RosSink asks of CanBridgeNode
+        node.now_s = lambda: node.get_clock().now().nanoseconds * 1e-9
         node.topic = lambda p, d: d
         ros_sink = RosSink(node, proto)
         rate, n, drops = bench_recv_decode(proto, frames, ros_sink, args.interface, args.channel)

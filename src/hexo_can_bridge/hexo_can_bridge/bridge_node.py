@@ -228,9 +228,10 @@ class CanBridgeNode(Node):
         self.core = BridgeCore(self.protocol, self.sink, self.io.send, stale_timeout=stale, watchdog_timeout=wd,
                                limits=limits, clock=self.now_s, log=log.warning, unknown_ids_top=top,
                                command_period=cmd_period if cmd_period > 0 else None,
-                               # kernel frame stamps share the node clock's time base (system time, or
-                               # the simulator's time in demo.sim_host): sensor freshness from them
-                               frame_stamps_on_clock=self.stamp_source == "kernel", **interlocks)
+                               # a simulator that stamps its frames with the simulated time this node
+                               # runs on (demo.sim_host): sensor freshness from the frames' stamps. On a
+                               # real bus: from the receive time on the node clock.
+                               frame_stamps_on_clock=self.sim_time and self.stamp_source == "kernel", **interlocks)
         self.sink.watchdog = self.core.watchdog
         self.command_period = self.core.watchdog.command_period
         self.create_subscription(JointReference, self.topic("reference_topic", m.reference_topic),
