@@ -51,7 +51,7 @@ IMPAIRED_UPDATES, CLEAN_UPDATES = 7, 4     # left-leg PI^BB updates walked in ea
 # default is 0.5 s; on this shared machine a starved heartbeat process or executor alone went
 # past 0.5 s several times a minute (false stops, measured), so the test allows 1 s.
 SUPERVISOR_TIMEOUT = float(os.environ.get("HEXO_NETNS_SUPERVISOR_TIMEOUT", "1.0"))
-WATCHDOG = 0.1              # the bridge's watchdog_timeout (default)
+WATCHDOG = 0.3              # the bridge's watchdog_timeout in demo.sim_host (its --watchdog-timeout)
 # The bridge's encoder/torque freshness interlock (default 10 ms of simulated time). With the
 # simulator and the bridge in one Python process on python-can's virtual bus, a CPU-starved
 # moment on this shared 2-core machine lets /clock run ahead of the frames by 12-30 ms and the

@@ -67,6 +67,9 @@ def main(argv=None) -> int:
                    # Ground truth is for tests and plots: 100 Hz is plenty (heel-strike times in it
                    # are exact values, not samples) and saves 400 large messages per second.
                    "gt_rate_hz": 100.0})
+    # The simulated drives' own command timeout follows the same reasoning as the bridge's watchdog
+    # above (a real drive's is its firmware's, 50 ms in config/sim_subjects.yaml).
+    sim.sim.exo.params.command_timeout_s = max(sim.sim.exo.params.command_timeout_s, args.watchdog_timeout)
     # One executor thread: the simulator and the bridge's bus I/O run in their own threads; the
     # executor only serves the reference subscription and timers (a MultiThreadedExecutor costs
     # about half of this process's CPU in futures and wait-set bookkeeping, measured with py-spy).
