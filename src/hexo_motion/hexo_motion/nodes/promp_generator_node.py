@@ -39,6 +39,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from diagnostic_msgs.msg import DiagnosticArray
+from hexo_common.joints import leg_of
 from hexo_common.ros_limits import declare_joint_limits
 from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
@@ -48,14 +49,6 @@ from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGen
 from .ros_util import diagnostic, now_sec, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-
-
-def leg_of(joint: str) -> str | None:
-    """"left"/"right" from a joint name's prefix, None when it has neither."""
-    for leg in ("left", "right"):
-        if joint.startswith(leg):
-            return leg
-    return None
 
 
 def _float(lo, hi, text, read_only=True):

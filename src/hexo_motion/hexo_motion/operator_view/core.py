@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
-LEGS = ("left", "right")
+from hexo_common.joints import LEGS, leg_of  # noqa: E402  (re-exported for the view)
 
 #: kind -> (default topic, ROS type name): what the node subscribes to and the bag view reads.
 TOPICS = {
@@ -93,13 +93,6 @@ def _series(arr: np.ndarray, digits=3) -> list:
     """A float array as a JSON list, NaN -> None (what uPlot draws as a gap)."""
     a = np.round(np.asarray(arr, dtype=float), digits)
     return [None if v != v else v for v in a.tolist()]
-
-
-def leg_of(joint: str) -> str | None:
-    for leg in LEGS:
-        if joint.startswith(leg):
-            return leg
-    return None
 
 
 @dataclass
