@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 : "${FASTDDS_BUILTIN_TRANSPORTS:?source tools/env.sh first (DDS must stay on this machine)}"
 echo "[tests] host group (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, FASTDDS_BUILTIN_TRANSPORTS=$FASTDDS_BUILTIN_TRANSPORTS)"
 host_rc=0
-python -m pytest -m "not vcan" "$@" || host_rc=$?
+python -m pytest -m "not vcan" --durations=25 "$@" || host_rc=$?
 
 vcan_rc=0
 case "${HEXO_VCAN_MODE:-auto}" in

@@ -25,6 +25,10 @@ float64 total_cost_after
 uint32 num_rollouts
 uint32 num_steps
 
+# Joint samples the finished cycle had (what the adapter received between its two heel strikes;
+# a best-effort transport that lost samples shows here).
+uint32 num_samples
+
 # Wall time of the update computation (s).
 float64 update_time
 

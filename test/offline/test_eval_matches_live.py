@@ -11,7 +11,8 @@ the node's: the same AdapterConfig as the parameters given to the node, the same
 Both run the same deterministic code on the same joint samples, so where transport changed
 nothing they agree EXACTLY. Transport differs in three ways, each handled and explained:
 (1) /hexo/joint_states and /hexo/shoe_forces are best-effort, so the live adapter's copy and the
-recorder's copy can each lose samples under load; (2) the live cycle boundaries are the
+recorder's copy can each lose samples under load (each report's num_samples says how many the
+live adapter had: an early cycle compared one to one needs the same count on both sides); (2) the live cycle boundaries are the
 gait_phase node's strikes, the plain evaluation re-detects them from the RECORDED forces (its
 auto-calibrated weight starts from other samples: measured 0.01-0.14 ms apart on the first 4
 strikes, then identical); (3) a cycle refused on one side only shifts that side's RNG stream.
@@ -211,12 +212,21 @@ def test_the_same_cycles_are_adapted(live_walk, leg):
 def test_per_cycle_r_before_matches_the_live_reports(live_walk, leg):
     pairs, _ = _in_step(live_walk, leg)
     diff = _differences(pairs)
+    # Same data: the live adapter received as many joint samples of the cycle as the recording has
+    # (best-effort transport: under load either copy can lose some). While every cycle so far had
+    # the same data on both sides, both ran the same numbers.
+    same = np.array([int(rep.num_samples) == int(row["samples"]) for rep, row in pairs])
+    same_so_far = np.logical_and.accumulate(same)
     summary = (f"{leg}: |R live - R eval| per cycle (rad) {np.round(diff, 5)}; "
-               f"median {np.median(diff):.5f}, max {diff.max():.5f}")
+               f"median {np.median(diff):.5f}, max {diff.max():.5f}; samples live/recorded "
+               f"{[(int(rep.num_samples), row['samples']) for rep, row in pairs]}")
     print(summary)
-    # The first EARLY_CYCLES: cycle 1 is the model mean (no RNG), the next ones follow one or two
-    # updates; later a perturbation (a lost sample) can grow to the scatter of a seed change.
-    assert diff[:EARLY_CYCLES].max() <= FIRST_CYCLE_TOL, summary
+    # The first EARLY_CYCLES with the same data: cycle 1 is the model mean (no RNG), the next ones
+    # follow one or two updates; later a perturbation (a lost sample) can grow to the scatter of a
+    # seed change. An early cycle whose data differ is held to the overall bounds below.
+    early = diff[:EARLY_CYCLES][same_so_far[:EARLY_CYCLES]]
+    if early.size:
+        assert early.max() <= FIRST_CYCLE_TOL, summary
     assert np.median(diff) <= MEDIAN_TOL, summary
     assert diff.max() <= MAX_TOL, summary
     # The comparison tells RNG streams apart: the same evaluation with another seed is not close

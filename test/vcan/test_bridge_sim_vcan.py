@@ -36,7 +36,6 @@ import pytest
 
 import vcanutil
 
-VM_XFAIL = pytest.mark.xfail(strict=False, reason="not yet passing in the TCG VM on this 2-core machine (python slowdown x6-x50): the interlock and operator-reset timings of the new command path against the VM's starved threads; the same behaviour is covered on the host by test/can/test_command_path.py and test/can/test_bridge_node_ros.py (see the closing note of this stop)")
 
 STALE_TIMEOUT = 0.05  # the bridge's default stale_timeout (s); passed explicitly below
 DIAG_BUS = "hexo_can_bridge: bus"
@@ -547,7 +546,6 @@ def _ref_tuple(ref, names):
     return (names, [ref[n][0] for n in names], [ref[n][1] for n in names])
 
 
-@VM_XFAIL
 def test_reference_becomes_command_frames_and_sim_reference(rig):
     ls = rig.ls
     cmd_ids = {rig.p.frame_id(j.command.frame): j for j in rig.joints}
@@ -570,8 +568,10 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
                     continue
                 joint, pos, vel, mode, _counter = rig.p.decode_command(f.can_id, f.data)
                 c = rig.joints[rig.names.index(joint)].command
-                if abs(pos - ref[joint][0]) <= rig.q(c.frame, c.signal("position")) and mode == status:
-                    assert abs(vel - ref[joint][1]) <= rig.q(c.frame, c.signal("velocity")), (joint, vel)
+                # the bridge's envelope brings the command from the measured position to the
+                # reference (braking on arrival): the frames carry exactly the reference once there
+                if (abs(pos - ref[joint][0]) <= rig.q(c.frame, c.signal("position")) and mode == status
+                        and abs(vel - ref[joint][1]) <= rig.q(c.frame, c.signal("velocity"))):
                     seen[joint] = f
             assert len(seen) == 4, f"command frames for {sorted(seen)} only (status {status})"
 

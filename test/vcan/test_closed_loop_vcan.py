@@ -19,10 +19,10 @@ import pytest
 
 import vcanutil
 
-VM_XFAIL = pytest.mark.xfail(strict=False, reason="not yet passing in the TCG VM on this 2-core machine (python slowdown x6-x50): the interlock and operator-reset timings of the new command path against the VM's starved threads; the same behaviour is covered on the host by test/can/test_command_path.py and test/can/test_bridge_node_ros.py (see the closing note of this stop)")
-
+NAMES = ["left_hip", "left_knee", "right_hip", "right_knee"]
 LIMITS = {"position_min": [-0.5, -0.05, -0.5, -0.05], "position_max": [1.2, 1.6, 1.2, 1.6],
-          "velocity_max": [6.0, 10.0, 6.0, 10.0]}   # the generator's defaults (config/hexo_motion.yaml)
+          "velocity_max": [6.0, 10.0, 6.0, 10.0]}   # config/hexo_motion.yaml, in NAMES order
+BRIDGE_DT = 0.005                                    # the bridge's command cycle (DBC)
 
 
 def _ros(params: dict) -> list[str]:
@@ -33,14 +33,13 @@ def _ros(params: dict) -> list[str]:
     return out
 
 
-@VM_XFAIL
 def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from hexo_live_model import training_model_file
-    from hexo_msgs.msg import AdaptationReport, JointReference, SimGroundTruth
+    from hexo_msgs.msg import AdaptationReport, JointCommand, JointReference, SimGroundTruth
 
     from hexo_common.signing import create_key_file
 
@@ -77,11 +76,12 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("vcan_closed_loop_listener", context=ctx)
-    got = {"report": [], "ref": [], "gt": []}
+    got = {"report": [], "ref": [], "gt": [], "sent": []}
     qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(AdaptationReport, "/hexo/adaptation", got["report"].append, qos)
     node.create_subscription(JointReference, "/hexo/reference", got["ref"].append, qos)
     node.create_subscription(SimGroundTruth, "/hexo/sim/ground_truth", got["gt"].append, qos)
+    node.create_subscription(JointCommand, "/hexo/command_sent", got["sent"].append, qos)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     try:
@@ -97,7 +97,7 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
         deadline = time.monotonic() + walk / rate * 2.0 + 30.0 * scale
         while sim.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
-        end = time.monotonic() + 3.0 * scale
+        end = time.monotonic() + max(3.0, 0.5 * scale)   # the last reports and ground truth in flight
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.1)
         assert sim.poll() == 0, f"sim did not finish its {walk} s walk: {sim.log_path.read_text()[-2000:]}"
@@ -118,9 +118,27 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     assert np.all(pos >= np.array(LIMITS["position_min"]) - 1e-12)
     assert np.all(pos <= np.array(LIMITS["position_max"]) + 1e-12)
     assert np.all(np.abs(vel) <= np.array(LIMITS["velocity_max"]) + 1e-12)
-    # The references came back over CAN: the simulated drives track a finite reference, equal to a
-    # published one within the command frame's quantization (1e-3 rad is far above it).
-    tracked = np.array([m.reference_position for m in got["gt"] if all(math.isfinite(x) for x in m.reference_position)])
+    # What the bridge put on the bus (/hexo/command_sent, after its own envelope) reached the
+    # simulated drives over CAN: their reference equals a sent command within the command frame's
+    # quantization (1e-3 rad is far above it) ...
+    sent = [m for m in got["sent"] if list(m.joint_names) == NAMES]
+    assert len(sent) > 50, f"{len(got['sent'])} /hexo/command_sent messages"
+    cmd = np.array([m.position for m in sent])
+    tracked = np.array([[dict(zip(m.joint_names, m.reference_position))[n] for n in NAMES] for m in got["gt"]
+                        if all(math.isfinite(x) for x in m.reference_position)])
     assert tracked.shape[0] > 10, "no command frame reached the simulated drives"
-    nearest = np.min(np.abs(tracked[:, None, :] - pos[None, :, :]).max(axis=2), axis=1)
-    assert np.median(nearest) < 1e-3
+    nearest = np.min(np.abs(tracked[:, None, :] - cmd[None, :, :]).max(axis=2), axis=1)
+    assert np.median(nearest) < 1e-3, np.round(np.percentile(nearest, [50, 90, 100]), 5)
+    # ... the commands never step faster than the velocity limit, even when the VM delivered the
+    # references in bursts ...
+    t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in sent])
+    # (a message is one 5 ms tick of the bridge; its stamps are the bursty /clock of the VM)
+    steps = np.abs(np.diff(cmd, axis=0))
+    allowed = np.array(LIMITS["velocity_max"])[None, :] * np.maximum(np.diff(t), BRIDGE_DT)[:, None]
+    assert np.all(steps <= allowed + 1e-9), f"{int(np.sum(steps > allowed + 1e-9))} steps over the limit"
+    assert np.all(cmd >= np.array(LIMITS["position_min"]) - 1e-12) and np.all(cmd <= np.array(LIMITS["position_max"]) + 1e-12)
+    # ... and they follow the generator's references: the bridge's envelope passes a feasible
+    # reference unchanged and only lags where the VM's bursty delivery made it step (measured in the
+    # VM: drives' reference vs the nearest published one, median 1.7 mrad).
+    near_ref = np.min(np.abs(cmd[:, None, :] - pos[None, :, :]).max(axis=2), axis=1)
+    assert np.median(near_ref) < 0.02, np.round(np.percentile(near_ref, [50, 90, 100]), 4)

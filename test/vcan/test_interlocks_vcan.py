@@ -22,8 +22,6 @@ import pytest
 
 import vcanutil
 
-VM_XFAIL = pytest.mark.xfail(strict=False, reason="not yet passing in the TCG VM on this 2-core machine (python slowdown x6-x50): the interlock and operator-reset timings of the new command path against the VM's starved threads; the same behaviour is covered on the host by test/can/test_command_path.py and test/can/test_bridge_node_ros.py (see the closing note of this stop)")
-
 NAMES = ["left_hip", "left_knee", "right_hip", "right_knee"]
 HOME = [0.3, 0.4, 0.2, 0.5]
 FAR = [1.1, 1.5, 1.1, 1.5]
@@ -277,7 +275,6 @@ def _stays_stopped(r, reason, seconds=1.0, restore=None):
     _start(r)
 
 
-@VM_XFAIL
 def test_starts_stopped_until_the_operator_reset(rig):
     t0 = time.monotonic()
     rig.op.mode = "signed"
@@ -289,19 +286,16 @@ def test_starts_stopped_until_the_operator_reset(rig):
         assert abs(pos - HOME[NAMES.index(joint)]) <= 1e-4  # from the measured positions
 
 
-@VM_XFAIL
 def test_sensor_loss_stops_and_stays_stopped_until_reset(rig):
     rig.exo.send_sensors = False
     _stays_stopped(rig, "SENSOR_STALE")
 
 
-@VM_XFAIL
 def test_frozen_sensor_counter_stops_and_stays_stopped_until_reset(rig):
     rig.exo.frozen = True
     _stays_stopped(rig, "SENSOR_FROZEN")
 
 
-@VM_XFAIL
 def test_tracking_error_stops_and_stays_stopped_until_reset(rig):
     rig.exo.follow = False  # the joints do not move ...
     rig.op.position = [HOME[0] + 0.6, HOME[1] + 0.6, HOME[2] + 0.6, HOME[3] + 0.6]  # ... while commanded away
@@ -313,14 +307,12 @@ def test_tracking_error_stops_and_stays_stopped_until_reset(rig):
         rig.op.position = list(HOME)
 
 
-@VM_XFAIL
 def test_link_down_up_stops_and_stays_stopped_until_reset(rig, vcan, needs_root):
     with vcanutil.link_down(vcan):
         time.sleep(scaled(0.5))
     _stays_stopped(rig, "LINK_LOST", seconds=1.5)
 
 
-@VM_XFAIL
 def test_unsigned_forged_replayed_references_never_produce_a_command_frame(rig):
     # (a) stopped, only bad references: the reset is refused, not one command frame
     rig.exo.send_sensors = False

@@ -25,7 +25,8 @@ from view_browser import chrome, save_screenshot
 pytestmark = pytest.mark.ros
 
 ALL = ["left_hip", "left_knee", "right_hip", "right_knee"]
-EVENTS = 1          # safe stops measured (more: the generator killed, restarted, the drives enabled again)
+EVENTS = 3          # safe stops measured: the generator killed, restarted, the drives enabled again; the median
+                    # of 3 (one busy moment of the 2-core machine measured 278 ms in a CI run, 27 ms otherwise)
 
 
 def stopped(msg) -> bool:

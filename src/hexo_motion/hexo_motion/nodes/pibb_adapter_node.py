@@ -321,7 +321,8 @@ class PibbAdapterNode(Node):
         self.publish_weights(leg, res.weights)
         trust = float(self.model.mahalanobis(self._full(leg, res.weights)))
         self.publish_report(leg, res.update_index, cycle_index, res.cost_before, res.cost_after,
-                            res.update_time, res.converged, res.num_rollouts, res.num_steps, trust)
+                            res.update_time, res.converged, res.num_rollouts, res.num_steps, trust,
+                            num_samples=len(t))
         self.persist()
 
     def _torque_cycle(self, leg, e, t, t0, t1, cycle_index) -> None:
@@ -343,7 +344,7 @@ class PibbAdapterNode(Node):
         self.publish_weights(leg, executing)
         rms = np.full(len(self.leg_joints[leg]), np.sqrt(cost / max(1, len(self.leg_joints[leg]))))
         self.publish_report(leg, adapter.updates, cycle_index, rms, rms, elapsed, False, 1, t.size,
-                            float(self.model.mahalanobis(self._full(leg, adapter.mean))))
+                            float(self.model.mahalanobis(self._full(leg, adapter.mean))), num_samples=len(t))
         self.persist()
 
     def _full(self, leg: str, leg_weights: np.ndarray) -> np.ndarray:
@@ -368,7 +369,8 @@ class PibbAdapterNode(Node):
         msg.version = self.version
         self.pub_w.publish(sign_message(self.signer, msg))        # sign after the last change
 
-    def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust):
+    def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust,
+                       num_samples: int = 0):
         r = AdaptationReport()
         r.header.stamp = self.get_clock().now().to_msg()
         r.leg, r.update_index, r.cycle_index = leg, int(update_index), int(cycle_index)
@@ -376,7 +378,7 @@ class PibbAdapterNode(Node):
         r.cost_before, r.cost_after = [float(x) for x in before], [float(x) for x in after]
         r.total_cost_before = float(np.sqrt(np.mean(np.square(before))))
         r.total_cost_after = float(np.sqrt(np.mean(np.square(after))))
-        r.num_rollouts, r.num_steps = int(k), int(e)
+        r.num_rollouts, r.num_steps, r.num_samples = int(k), int(e), int(num_samples)
         r.update_time, r.trust_distance, r.converged = float(elapsed), trust, bool(converged)
         r.cost_mode = self.cost_mode
         self.pub_report.publish(r)

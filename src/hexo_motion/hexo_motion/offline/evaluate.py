@@ -189,6 +189,7 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
                 rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": str(why)})
                 continue
             row = {"cycle": c.span.index, "t_start": c.span.t_start, "duration": c.span.t_end - c.span.t_start,
+                   "samples": int(len(c.times)),
                    "promp": {"before": res.cost_before.tolist(), "after": res.cost_after.tolist(),
                              "update_time": res.update_time, "converged_flag": bool(res.converged)}}
             if dmps and leg in dmps:

@@ -116,9 +116,10 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
     t = np.asarray(jt)
     q = np.asarray(jq, dtype=float)
     if np.any(np.diff(t) <= 0):
-        keep = np.concatenate([[True], np.diff(t) > 0])      # drop duplicated/out-of-order stamps
-        order_t = np.argsort(t[keep], kind="stable")
-        t, q = t[keep][order_t], q[keep][order_t]
+        # Drop what the live adapter drops: a stamp not after the newest one kept so far (repeated
+        # or out of order), in arrival order.
+        keep = t > np.concatenate([[-np.inf], np.maximum.accumulate(t)[:-1]])
+        t, q = t[keep], q[keep]
     shoe = {}
     if shoe_rows:
         rows = np.asarray(shoe_rows, dtype=float)
