@@ -5,7 +5,7 @@ Reads the bags with the `mcap` / `mcap-ros2-support` packages (not hexo_motion.b
 straight from the parameter file's `/**: ros__parameters: joint_limits` section, by joint name,
 and checks every consecutive pair of /hexo/reference and /hexo/command_sent messages:
 
-    |q_k - q_(k-1)| <= velocity_max * (t_k - t_(k-1)) + 1e-9     (t = header stamps, s)
+    |q_k - q_(k-1)| <= velocity_max * (t_k - t_(k-1)) + 1e-9     (t = header stamps, exact ns)
     position_min <= q_k <= position_max
 
 A velocity violation is counted per joint and pair; the worst implied rate is printed next to the
@@ -61,7 +61,7 @@ def check(files: list[pathlib.Path], limits: dict) -> dict:
                 reader = make_reader(fh, decoder_factories=[DecoderFactory()])
                 for _schema, _channel, _message, msg in reader.iter_decoded_messages(topics=[topic],
                                                                                     log_time_order=False):
-                    t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                    t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec   # exact (ns)
                     q = dict(zip(msg.joint_names, msg.position))
                     for name, value in q.items():
                         lim = limits.get(name)
@@ -70,7 +70,7 @@ def check(files: list[pathlib.Path], limits: dict) -> dict:
                         if not (lim["position_min"] - TOL <= value <= lim["position_max"] + TOL):
                             stats["position_violations"] += 1
                     if prev is not None and t > prev[0]:
-                        dt = t - prev[0]
+                        dt = (t - prev[0]) * 1e-9
                         stats["pairs"] += 1
                         for name, value in q.items():
                             if name not in prev[1] or not (math.isfinite(value) and math.isfinite(prev[1][name])):

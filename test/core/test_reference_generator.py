@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hexo_motion.core.basis import VonMisesBasis
-from hexo_motion.core.reference_generator import STATUS_HOLD, STATUS_LIMITED, STATUS_OK, ReferenceGenerator
+from hexo_motion.core.reference_generator import STATUS_HOLD, STATUS_LIMITED, STATUS_OK, ReferenceGenerator, SampleGrid
 from hexo_common.joint_limits import JointLimit, JointLimits
 from hexo_motion.core.safety import TrustRegion
 
@@ -312,3 +312,38 @@ def test_references_never_exceed_limits_even_with_adversarial_weights(seed, peri
     assert np.all(np.abs(vel) <= gen.envelope.velocity_max)
     assert any(r.status == STATUS_LIMITED for r in refs)
     assert gen.counters["limited_samples"] > 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(-3_000_000, 9_000_000), min_size=1, max_size=300))
+def test_sample_grid_keeps_samples_whole_periods_apart_for_any_ticks(steps):
+    """Arbitrary tick spacing (jitter, bursts of equal stamps, stalls, the clock going back): two
+    consecutive samples are a whole number >= 1 of periods apart, each within half a period of
+    its tick, and every tick at least 1.5 periods after the last sample emits one."""
+    period = 2_000_000
+    grid = SampleGrid(period)
+    now, last = 1_797_000_000_000_000_000, None
+    for step in steps:
+        now += step
+        before = grid.last_ns
+        t = grid.sample_time(now)
+        if t is None:
+            assert before is not None and 0 <= now - before < period // 2 + period % 2
+            continue
+        assert abs(t - now) <= period // 2
+        if last is not None and t > last:
+            assert (t - last) % period == 0 and t - last >= period
+        if before is not None and now - before >= period + period // 2:
+            assert t > before
+        last = t
+
+
+def test_sample_grid_on_a_jittery_timer_emits_every_period():
+    """A 2 ms timer whose ticks come 0.3 ms late, then on time: one sample per tick, on the grid."""
+    grid = SampleGrid(2_000_000)
+    ticks = [k * 2_000_000 + (300_000 if k % 2 else 0) for k in range(100)]
+    stamps = [grid.sample_time(t) for t in ticks]
+    assert None not in stamps and grid.early == 0
+    assert np.all(np.diff(stamps) == 2_000_000)
+    assert [grid.sample_time(t) for t in (198_500_000, 198_900_000)] == [None, None]   # too early: skipped
+    assert grid.early == 2

@@ -77,6 +77,7 @@ def test_generator_signs_holds_within_the_envelope_and_survives_bad_weights(doma
         for msg in bad:
             weights_pub.publish(msg)
         phase_pub.publish(_phase("left", 0.3, now() + 30.0))                  # 30 s in the future
+        time.sleep(0.1)                   # the generator's ticks see it before the walk goes on
         walk(1.5, 0.9)
         assert proc.alive(), proc.log_path.read_text()
         refs = [m for _, m in listener.get("/hexo/reference")]

@@ -51,6 +51,39 @@ def smoothstep(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     return x * x * (3.0 - 2.0 * x), 6.0 * x * (1.0 - x)
 
 
+class SampleGrid:
+    """The time of each reference sample: a grid of one period, in integer nanoseconds (the
+    stamps' own unit: float seconds at epoch magnitude resolve only 0.24 us). The envelope bounds
+    each sample's step by v_max * period, so with consecutive stamps a whole number (>= 1) of
+    periods apart the commanded position never moves faster than v_max in stamp time either,
+    whatever the timer's jitter (a late tick then an early one) or a bursty /clock does.
+
+    A tick less than half a period after the last sample is skipped (counted in `early`);
+    otherwise the sample is stamped on the grid point nearest the tick (at most half a period
+    from it; after a stall, several periods on). A tick before the last sample (the clock went
+    back) restarts the grid there (the generator's clock-jump handling brakes and holds)."""
+
+    def __init__(self, period_ns: int):
+        if int(period_ns) <= 0:
+            raise ValueError(f"period must be > 0 ns, got {period_ns}")
+        self.period_ns = int(period_ns)
+        self.last_ns: int | None = None
+        self.early = 0
+
+    def sample_time(self, now_ns: int) -> int | None:
+        """The stamp (ns) of the sample this tick emits, or None when it emits none."""
+        now_ns = int(now_ns)
+        if self.last_ns is None or now_ns < self.last_ns:
+            self.last_ns = now_ns
+            return now_ns
+        periods = (now_ns - self.last_ns + self.period_ns // 2) // self.period_ns
+        if periods < 1:
+            self.early += 1
+            return None
+        self.last_ns += periods * self.period_ns
+        return self.last_ns
+
+
 @dataclass
 class Reference:
     """One reference sample for all joints (arrays in the generator's joint order)."""

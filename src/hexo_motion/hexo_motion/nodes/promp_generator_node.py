@@ -35,6 +35,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration as RclDuration
 from rclpy.node import Node
+from rclpy.time import Time
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -45,7 +46,7 @@ from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_no
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
-from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator
+from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator, SampleGrid
 from .ros_util import diagnostic, now_sec, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -108,6 +109,7 @@ class PrompGeneratorNode(Node):
             self.create_subscription(Header, p["supervisor_topic"], self.on_supervisor,
                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                                                 history=HistoryPolicy.KEEP_LAST))
+        self.grid = SampleGrid(int(round(1e9 / p["rate"])))
         self.create_timer(1.0 / p["rate"], self.on_tick)
         self.create_timer(1.0, self.on_diagnostics)
         self.create_timer(0.5, self.on_preview)
@@ -178,8 +180,11 @@ class PrompGeneratorNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def on_tick(self) -> None:
-        now = now_sec(self)
-        ref = self.core.reference(now)
+        t_ns = self.grid.sample_time(self.get_clock().now().nanoseconds)
+        if t_ns is None:
+            return                      # too soon after the last sample (timer jitter, bursty /clock)
+        stamp = Time(nanoseconds=t_ns, clock_type=self.get_clock().clock_type)
+        ref = self.core.reference(t_ns * 1e-9)
         if ref is None:
             return
         if self.supervisor_lost():
@@ -188,7 +193,7 @@ class PrompGeneratorNode(Node):
                                    "stops and stays stopped until an operator reset)", throttle_duration_sec=2.0)
             return
         msg = JointReference()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = stamp.to_msg()          # the sample's own time (>= one period after the last)
         msg.joint_names = self.joints
         msg.position = ref.position.tolist()
         msg.velocity = ref.velocity.tolist()
@@ -217,7 +222,7 @@ class PrompGeneratorNode(Node):
         rejected = sum(self.rejected.values())
         level = DiagnosticStatus.WARN if held or c["limited_samples"] or rejected else DiagnosticStatus.OK
         message = f"holding {held} (stale phase)" if held else "ok"
-        values = {**c, "published": self.published, "supervisor_lost_ticks": self.supervisor_lost_ticks,
+        values = {**c, "published": self.published, "early_ticks": self.grid.early, "supervisor_lost_ticks": self.supervisor_lost_ticks,
                   "envelope_limited_samples": self.core.envelope.limited_samples,
                   "rejected": rejected, **{f"rejected_{k}": v for k, v in sorted(self.rejected.items())},
                   **{f"{leg}.weights_version": s.version for leg, s in self.core.legs.items()}}
