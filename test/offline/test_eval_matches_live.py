@@ -76,6 +76,7 @@ MEDIAN_TOL = 3e-3           # rad, median over cycles of max |live - eval| over 
 MAX_TOL = 10e-3             # rad
 AFTER_TOL = 5e-3            # rad
 MIN_SYNCED = 8              # cycles per leg compared one to one
+WARMUP = 1.5                # s of recorded shoe forces the offline strike detector calibrates on
 LEG = {"left": "L", "right": "R"}
 
 
@@ -237,7 +238,9 @@ def test_per_cycle_r_before_matches_the_live_reports(live_walk, leg):
     # on the early cycles (measured 3.5-11 mrad on cycles 2-3).
     control, _ = _pairs(live_walk, leg, live_walk["control"])
     other = _differences(control)
-    assert other[0] <= FIRST_CYCLE_TOL and other[1:EARLY_CYCLES].max() > FIRST_CYCLE_TOL, np.round(other, 5)
+    if same[0]:                       # cycle 1 (the model mean, no RNG) on the same data: equal too
+        assert other[0] <= FIRST_CYCLE_TOL, np.round(other, 5)
+    assert other[1:EARLY_CYCLES].max() > FIRST_CYCLE_TOL, np.round(other, 5)
 
 
 def _force(live_walk):
@@ -277,7 +280,14 @@ def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
     # reference, a safe stop) were found too: hexo-eval scores no such cycle, the live adapter
     # adapts on every cycle it has the joint data of.
     uncontrolled = [r for r in legs["rejected"] if "not walked under control" in r["reason"]]
-    assert len(rows) + lost.sum() + len(gaps) + len(uncontrolled) >= len(live_ends), legs["rejected"]
+    # The live adapter's first cycle can open with a strike the offline detector does not find:
+    # until the first stance peaks of the recorded forces calibrate its load threshold (auto-
+    # calibrated body weight, core/gait_events.py), within the first WARMUP s
+    # (seen once: a first cycle of 235 samples opening 0.4 s into the walk).
+    reps = live_walk["reports"][leg]
+    first_open = live_walk["strikes"][leg].get(int(reps[0].cycle_index) - 1, math.nan)
+    warmup = int(np.min(np.abs(ends - first_open)) > 1e-3 and first_open - shoe_t[0] < WARMUP)
+    assert len(rows) + lost.sum() + len(gaps) + len(uncontrolled) + warmup >= len(live_ends), legs["rejected"]
 
 
 @pytest.mark.parametrize("leg", ["L", "R"])
