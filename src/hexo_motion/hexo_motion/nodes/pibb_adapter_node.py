@@ -369,8 +369,8 @@ class PibbAdapterNode(Node):
         msg.version = self.version
         self.pub_w.publish(sign_message(self.signer, msg))        # sign after the last change
 
-    def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust,
-                       num_samples: int = 0):
+    def publish_report(self, leg, update_index, cycle_index, before, after, elapsed, converged, k, e, trust, *,
+                       num_samples: int):
         r = AdaptationReport()
         r.header.stamp = self.get_clock().now().to_msg()
         r.leg, r.update_index, r.cycle_index = leg, int(update_index), int(cycle_index)

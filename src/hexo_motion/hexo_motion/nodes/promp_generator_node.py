@@ -47,7 +47,7 @@ from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
 from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator, SampleGrid
-from .ros_util import diagnostic, now_sec, spin_node, to_sec
+from .ros_util import diagnostic, spin_node, to_sec
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
@@ -222,7 +222,8 @@ class PrompGeneratorNode(Node):
         rejected = sum(self.rejected.values())
         level = DiagnosticStatus.WARN if held or c["limited_samples"] or rejected else DiagnosticStatus.OK
         message = f"holding {held} (stale phase)" if held else "ok"
-        values = {**c, "published": self.published, "early_ticks": self.grid.early, "supervisor_lost_ticks": self.supervisor_lost_ticks,
+        values = {**c, "published": self.published, "early_ticks": self.grid.early,
+                  "supervisor_lost_ticks": self.supervisor_lost_ticks,
                   "envelope_limited_samples": self.core.envelope.limited_samples,
                   "rejected": rejected, **{f"rejected_{k}": v for k, v in sorted(self.rejected.items())},
                   **{f"{leg}.weights_version": s.version for leg, s in self.core.legs.items()}}
