@@ -575,14 +575,20 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
                     seen[joint] = f
             assert len(seen) == 4, f"command frames for {sorted(seen)} only (status {status})"
 
-            # b) the simulated drives track exactly that reference (ground truth)
+            # b) the simulated drives track exactly that reference (ground truth). Settled means the
+            # position AND the velocity of the reference: the envelope's arrival sample already carries
+            # the reference position but still the closing velocity (q_k - q_(k-1)) / dt, and the
+            # (slow, in the VM) sim can report that sample after the wire has moved on.
+            def settled(g):
+                r = _by_name(g.joint_names, g.reference_position, rig.names)
+                rv = _by_name(g.joint_names, g.reference_velocity, rig.names)
+                return bool(np.all(np.isfinite(r))) and all(
+                    abs(r[i] - ref[n][0]) <= rig.q(rig.joints[i].command.frame, rig.joints[i].command.signal("position"))
+                    and abs(rv[i] - ref[n][1]) <= rig.q(rig.joints[i].command.frame, rig.joints[i].command.signal("velocity"))
+                    for i, n in enumerate(rig.names))
+
             def tracking():
-                for g in ls.since("gt", t0):
-                    r = _by_name(g.joint_names, g.reference_position, rig.names)
-                    if np.all(np.isfinite(r)) and all(abs(r[i] - ref[n][0]) <= rig.q(rig.joints[i].command.frame, "ref_position")
-                                                      for i, n in enumerate(rig.names)):
-                        return True
-                return False
+                return any(settled(g) for g in ls.since("gt", t0))
             ok = vcanutil.wait_until(tracking, scaled(6.0), 0.1)
             last = ls.since("gt", t0)[-1:]
             if not ok and last and last[0].exo_mode == 3:
