@@ -1,5 +1,5 @@
 """One construction of a leg's event detection for the live node and offline segmentation."""
-from hexo_motion.core.gait_events import DetectorSettings, GyroEventDetector, leg_event_tracker
+from hexo_motion.core.gait_event_detection import DetectorSettings, GyroEventDetector, leg_event_tracker
 
 
 def test_settings_reach_every_part_of_the_tracker():

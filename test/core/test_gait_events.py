@@ -11,10 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from hexo_motion.core.gait_events import (ForceEventDetector, GaitEvent, GyroEventDetector,
-                                          LegEventTracker, StrikeValidator, cycles_from_events,
-                                          detect_force_events, detect_gyro_events, heel_strikes,
-                                          match_events, toe_offs)
+from hexo_motion.core.cycle_segmentation import cycles_from_events, heel_strikes, toe_offs
+from hexo_motion.core.cycle_validation import StrikeValidator
+from hexo_motion.core.event_scoring import match_events
+from hexo_motion.core.gait_event import GaitEvent
+from hexo_motion.core.gait_event_detection import (ForceEventDetector, GyroEventDetector, LegEventTracker,
+                                                   detect_force_events, detect_gyro_events)
 
 FS = 500.0
 BW = 750.0

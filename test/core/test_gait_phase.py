@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from hexo_motion.core.gait_events import (ForceEventDetector, GaitEvent, LegEventTracker,
-                                          StrikeValidator)
+from hexo_motion.core.cycle_validation import StrikeValidator
+from hexo_motion.core.gait_event import GaitEvent
+from hexo_motion.core.gait_event_detection import ForceEventDetector, LegEventTracker
 from hexo_motion.core.gait_phase import GaitPhaseTracker, PhaseEstimator, phase_from_events
 
 
@@ -163,7 +164,7 @@ def test_tracker_end_to_end_from_force_samples():
 def test_gyro_to_phase_follows_a_cadence_step_end_to_end():
     """Detector in the loop: foot-rate cycles of 1.0 s then 0.8 s (swing lobe and landing dip
     scaled with the period); after 2 cycles at the new cadence the estimate is 0.8 s."""
-    from hexo_motion.core.gait_events import GyroEventDetector
+    from hexo_motion.core.gait_event_detection import GyroEventDetector
 
     fs = 200.0
     periods = np.r_[np.full(6, 1.0), np.full(6, 0.8)]

@@ -10,7 +10,8 @@ from hexo_test_data import gait_file  # noqa: E402
 from offline_walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycles import phase_from_times, resample_cycle  # noqa: E402
-from hexo_motion.core.gait_events import detect_force_events, heel_strikes  # noqa: E402
+from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402
+from hexo_motion.core.gait_event_detection import detect_force_events  # noqa: E402
 from hexo_motion.core.promp import ProMP  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
 from hexo_motion.offline.cli import learn_main  # noqa: E402

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from hexo_motion.core.gait_events import detect_force_events, heel_strikes, toe_offs
+from hexo_motion.core.cycle_segmentation import heel_strikes, toe_offs
+from hexo_motion.core.gait_event_detection import detect_force_events
 from hexo_motion.offline.importer import shoe_forces, stride_time_from_speed
 
 W = 700.0

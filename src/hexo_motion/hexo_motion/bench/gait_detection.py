@@ -51,8 +51,10 @@ import time
 import numpy as np
 
 from ..core import gait_data as gd
-from ..core.gait_events import (GaitEvent, detect_force_events, detect_gyro_events, heel_strikes,
-                                match_events, toe_offs)
+from ..core.cycle_segmentation import heel_strikes, toe_offs
+from ..core.event_scoring import match_events
+from ..core.gait_event import GaitEvent
+from ..core.gait_event_detection import detect_force_events, detect_gyro_events
 from ..core.gait_phase import PhaseEstimator
 
 DEFAULT_TOLERANCE_S = 0.1

@@ -40,7 +40,7 @@ from typing import Iterable, Optional
 
 import numpy as np
 
-from .gait_events import GaitEvent, LEGS
+from .gait_event import LEGS, GaitEvent
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,7 @@ def phase_from_events(time_s, events: Iterable[GaitEvent], leg: str, **params):
 class GaitPhaseTracker:
     """One leg end to end: sensor samples -> events -> phase. What the gait-phase node wraps.
 
-    ``events`` is a :class:`~hexo_motion.core.gait_events.LegEventTracker` (force and/or gyro);
+    ``events`` is a :class:`~hexo_motion.core.gait_event_detection.LegEventTracker` (force and/or gyro);
     ``phase`` a :class:`PhaseEstimator` for the same leg."""
 
     def __init__(self, events, phase: Optional[PhaseEstimator] = None):

@@ -38,7 +38,8 @@ from sensor_msgs.msg import Imu
 from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
-from ..core.gait_events import HEEL_STRIKE, DetectorSettings, leg_event_tracker
+from ..core.gait_event import HEEL_STRIKE
+from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator, PhaseState, StampGate, check_shoe_load
 from .input_guard import InputGuard, on_backward_jump
 from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp

@@ -2,6 +2,6 @@
 ProMP (``learn``), bags + model -> Table-3 adaptation report (``evaluate``), leave-one-subject-out
 on the real data (``loso``). The command-line front ends are in ``cli``.
 
-Everything here runs the SAME core code as the live nodes (gait_events for segmentation,
+Everything here runs the SAME core code as the live nodes (gait_event_detection for segmentation,
 online_adapter.LegAdapter for PI^BB); only the message transport is replaced by a bag reader.
 """

@@ -1,10 +1,10 @@
 """Bag -> gait cycles per leg, with the SAME core code the live graph runs.
 
-* Heel strikes: :class:`~hexo_motion.core.gait_events.LegEventTracker` with a
-  :class:`~hexo_motion.core.gait_events.ForceEventDetector` per leg, fed with the sensing-shoe
+* Heel strikes: :class:`~hexo_motion.core.gait_event_detection.LegEventTracker` with a
+  :class:`~hexo_motion.core.gait_event_detection.ForceEventDetector` per leg, fed with the sensing-shoe
   forces of /hexo/shoe_forces sample by sample (each foot at its own ``<foot>_stamp``; a message
   whose stamp for a foot did not advance is not a new sample of that foot), built by
-  core.gait_events.leg_event_tracker with the gait-phase node's default settings (thresholds
+  core.gait_event_detection.leg_event_tracker with the gait-phase node's default settings (thresholds
   relative to an auto-calibrated weight). Without shoe
   forces, the accepted heel strikes recorded on /hexo/gait_events are used instead.
 * A cycle runs from one accepted heel strike to the next; it is usable when the detector marked
@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.cycles import phase_from_times, resample_cycle
-from ..core.gait_events import DetectorSettings, leg_event_tracker
+from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.online_adapter import AdapterConfig, CycleRejected, validate_cycle
 from .importer import JOINT_NAMES, LEG_NAME, LEGS, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_SHOES, read_custom_data
 
