@@ -347,3 +347,29 @@ def test_sample_grid_on_a_jittery_timer_emits_every_period():
     assert np.all(np.diff(stamps) == 2_000_000)
     assert [grid.sample_time(t) for t in (198_500_000, 198_900_000)] == [None, None]   # too early: skipped
     assert grid.early == 2
+
+
+def test_named_weights_go_to_each_leg_in_model_order():
+    """A ProMPWeights message's blocks, in any joint order, land on the right joints; a message
+    that does not fit the model changes nothing and names its reason."""
+    from hexo_motion.core.reference_generator import WeightsRejected
+
+    gen = _generator()
+    w = np.arange(2 * N, dtype=float) / 100.0                # knee block first, then hip
+    [(leg, ok, why, _)] = gen.set_named_weights("left", ["left_knee", "left_hip"], w, N, version=4)
+    assert (leg, ok) == ("left", True)
+    np.testing.assert_allclose(gen.legs["left"].pending[0], w[N:])          # hip row
+    np.testing.assert_allclose(gen.legs["left"].pending[1], w[:N])          # knee row
+    assert gen.legs["right"].pending is None
+    both = gen.set_named_weights("", JOINTS, np.zeros(4 * N), N)
+    assert [r[0] for r in both] == ["left", "right"]
+    for leg, names, values, basis, reason in (
+            ("middle", ["left_hip", "left_knee"], w, N, "weights_unknown_leg"),
+            ("left", ["left_hip", "left_hip"], w, N, "weights_joint_names"),
+            ("left", ["left_hip", "torso"], w, N, "weights_joint_names"),
+            ("left", ["left_hip", "left_knee"], w, N + 1, "weights_size"),
+            ("left", ["left_hip", "left_knee"], w[:-1], N, "weights_size"),
+            ("left", ["left_hip"], w[:N], N, "weights_joint_names")):           # the leg's knee is missing
+        with pytest.raises(WeightsRejected) as err:
+            gen.set_named_weights(leg, names, values, basis)
+        assert err.value.reason == reason, (leg, names, str(err.value))

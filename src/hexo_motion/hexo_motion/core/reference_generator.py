@@ -40,6 +40,7 @@ from hexo_common.envelope import MotionEnvelope
 from hexo_common.joint_limits import JointLimits
 
 from .basis import VonMisesBasis
+from .leg_blocks import weight_indices
 from .safety import TrustRegion
 
 STATUS_OK, STATUS_HOLD, STATUS_LIMITED = 0, 1, 2
@@ -49,6 +50,14 @@ def smoothstep(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """(s, ds/dx) of the C1 ramp 3x^2 - 2x^3 on [0, 1], constant outside."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x), 6.0 * x * (1.0 - x)
+
+
+class WeightsRejected(ValueError):
+    """Weights that do not fit the model; ``reason`` is the counter name, the message the detail."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(detail)
+        self.reason = reason
 
 
 class SampleGrid:
@@ -153,7 +162,7 @@ class ReferenceGenerator:
         for leg in sorted(set(self.joint_legs[j] for j in self.joint_names)):
             idx = np.array([i for i, j in enumerate(self.joint_names) if self.joint_legs[j] == leg])
             self.legs[leg] = _LegState(joints=idx, weights=W[idx].copy())
-            flat = (idx[:, None] * n + np.arange(n)).reshape(-1)
+            flat = weight_indices(idx, n)
             self.trust[leg] = TrustRegion(self.mean_weights[flat], cov[np.ix_(flat, flat)],
                                           self.trust_radius * np.sqrt(flat.size))
         for key in ("heel_strikes", "weights_adopted", "weights_rejected", "trust_projections",
@@ -193,6 +202,35 @@ class ReferenceGenerator:
         state.pending = projected.reshape(state.joints.size, self.basis.num_basis)
         state.pending_version = version
         return True, "projected into trust region" if clipped else "ok", distance
+
+    def set_named_weights(self, leg: str, joint_names, values, num_basis: int,
+                          version: int = 0) -> list[tuple[str, bool, str, float]]:
+        """Weights as a ProMPWeights message carries them: `values` (len(joint_names) * num_basis,)
+        stacked in the order of `joint_names` (a subset of the model's joints, any order), for
+        `leg` ("" = every leg the names cover completely). Each leg's blocks go to `set_weights`
+        in the model's joint order. Returns (leg, accepted, reason, trust distance) per leg.
+        Raises WeightsRejected (reason weights_unknown_leg, weights_joint_names or weights_size)
+        for a message that does not fit the model; then no leg's weights change."""
+        names = [str(j) for j in joint_names]
+        n = self.basis.num_basis
+        if leg and leg not in self.legs:
+            raise WeightsRejected("weights_unknown_leg", f"weights for unknown leg {leg!r}")
+        if len(set(names)) != len(names) or not set(names) <= set(self.joint_names):
+            raise WeightsRejected("weights_joint_names",
+                                  f"weights for joints {names}: model joints are {list(self.joint_names)}")
+        if int(num_basis) != n or len(values) != len(names) * n:
+            raise WeightsRejected("weights_size", f"weights of {len(values)} values for {len(names)} joints x "
+                                                  f"{num_basis} basis: the model has {n} basis per joint")
+        mean = np.asarray(values, dtype=float).reshape(len(names), n)
+        legs = [leg] if leg else list(self.legs)
+        rows = {}
+        for lg in legs:
+            expected = [self.joint_names[k] for k in self.legs[lg].joints]
+            if not set(expected) <= set(names):
+                raise WeightsRejected("weights_joint_names", f"weights for the {lg} leg lack joints "
+                                                             f"{sorted(set(expected) - set(names))}")
+            rows[lg] = [names.index(j) for j in expected]
+        return [(lg, *self.set_weights(lg, mean[r].reshape(-1), version=version)) for lg, r in rows.items()]
 
     def set_phase(self, leg: str, phase: float, rate: float, stamp: float, valid: bool = True) -> None:
         """Feed one gait-phase sample. A drop of the phase marks this leg's heel strike."""
