@@ -32,6 +32,7 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from hexo_common.joints import LEGS
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from .sim_core import GroundTruth, SimCore
@@ -127,8 +128,8 @@ class SimNode(Node):
         self._event_cls = GaitEvent
         self.event_pub = self.create_publisher(GaitEvent, g["events_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self._events_sent = 0
-        self._last_hs = [None, None]
-        self._hs_count = [0, 0]
+        self._last_hs = dict.fromkeys(LEGS)
+        self._hs_count = dict.fromkeys(LEGS, 0)
         self.clock_pub = None
         if not g["real_time"] or g["publish_clock"]:
             from rosgraph_msgs.msg import Clock
@@ -166,11 +167,11 @@ class SimNode(Node):
         if self._gt_every and sim.tick % self._gt_every == 0 and sim.truth is not None:
             self.gt_pub.publish(truth_to_msg(sim.truth, self._gt_cls(), self.time_offset))
 
-    def _event_msg(self, t: float, leg: int, kind: str):
+    def _event_msg(self, t: float, leg: str, kind: str):
         """A true gait event as hexo_msgs/GaitEvent (source "ground_truth", always accepted)."""
         e = self._event_cls()
         e.header.stamp = _stamp(self.time_offset + self.sim.t)
-        e.leg = ("left", "right")[leg]
+        e.leg = leg
         e.event_time = _stamp(self.time_offset + t)
         e.accepted, e.reason, e.source = True, "", "ground_truth"
         if kind == "heel_strike":

@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
+from hexo_common.joints import LEGS
 from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
@@ -45,7 +46,6 @@ from .input_guard import InputGuard, on_backward_jump
 from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-CORE_LEG = {"left": "L", "right": "R"}
 
 
 class GaitPhaseNode(Node):
@@ -86,18 +86,18 @@ class GaitPhaseNode(Node):
         if not float(par["max_gyro"]) > 0:
             raise ValueError(f"max_gyro must be positive, got {par['max_gyro']}")
         self.gates = {(leg, src): StampGate(par["future_tolerance"], par["max_age"], par["jump_back"])
-                      for leg in CORE_LEG for src in ("force", "gyro")}
-        for leg in CORE_LEG:
+                      for leg in LEGS for src in ("force", "gyro")}
+        for leg in LEGS:
             self.trackers[leg] = self._new_tracker(leg)
             if par[f"{leg}_gyro_topic"]:
                 self.create_subscription(Imu, par[f"{leg}_gyro_topic"],
                                          self.guard.wrap(lambda m, leg=leg: self.on_gyro(leg, m), f"on_gyro_{leg}"),
                                          qos_profile_sensor_data)
         self.stale_timeout = float(par["stale_timeout"])
-        self.last_input = {leg: -math.inf for leg in CORE_LEG}
-        self.last_time = {leg: -math.inf for leg in CORE_LEG}
-        self.last_state = {leg: None for leg in CORE_LEG}
-        self.cycle_index = {leg: 0 for leg in CORE_LEG}
+        self.last_input = {leg: -math.inf for leg in LEGS}
+        self.last_time = {leg: -math.inf for leg in LEGS}
+        self.last_state = {leg: None for leg in LEGS}
+        self.cycle_index = {leg: 0 for leg in LEGS}
         self.counters = {"heel_strikes": 0, "toe_offs": 0, "rejected_events": 0, "invalid_cycles": 0, "samples": 0,
                          "time_jumps": 0}
         self.last_rejection = ""
@@ -117,8 +117,8 @@ class GaitPhaseNode(Node):
             on_fraction=par["on_fraction"], off_fraction=par["off_fraction"], refractory_s=par["refractory"],
             min_cycle_s=par["min_cycle"], max_cycle_s=par["max_cycle"],
             gyro=bool(par[f"{leg}_gyro_topic"]), gyro_sign=par["gyro_sign"])
-        return GaitPhaseTracker(leg_event_tracker(CORE_LEG[leg], settings),
-                                PhaseEstimator(CORE_LEG[leg], initial_cycle_s=par["initial_cycle"]))
+        return GaitPhaseTracker(leg_event_tracker(leg, settings),
+                                PhaseEstimator(leg, initial_cycle_s=par["initial_cycle"]))
 
     def reset(self, why: str) -> None:
         """Back to the start-up state after a time jump: fresh detectors and phase (so no phase is
@@ -128,12 +128,12 @@ class GaitPhaseNode(Node):
         self.get_logger().warn(f"time jump ({why}): gait phase reset, valid = false until re-established",
                                throttle_duration_sec=1.0)
         now = now_sec(self)
-        for leg in CORE_LEG:
+        for leg in LEGS:
             self.trackers[leg] = self._new_tracker(leg)
             self.last_time[leg] = -math.inf
             self.last_input[leg] = -math.inf
             period = self.trackers[leg].phase.cycle_duration
-            self.last_state[leg] = PhaseState(now, CORE_LEG[leg], 0.0, 0.0, 1.0 / period, period,
+            self.last_state[leg] = PhaseState(now, leg, 0.0, 0.0, 1.0 / period, period,
                                               False, False, False, 0)
             self.publish_phase(leg, self.last_state[leg], valid=False, stamp=max(now, 0.0))
         for gate in self.gates.values():

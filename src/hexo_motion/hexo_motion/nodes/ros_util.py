@@ -13,8 +13,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from hexo_common.timeconv import seconds_to_sec_nanosec
 
-LEGS = ("left", "right")
-
 
 def sensor_qos(depth: int = 500) -> QoSProfile:
     """Best effort like qos_profile_sensor_data (so it matches the bridge's sensor publishers),
