@@ -1,12 +1,11 @@
 """Where the real gait data is, for every test folder (a module with a unique name: test folders
 have no __init__.py, so `from conftest import ...` would pick whichever conftest came first)."""
-import os
 import pathlib
 
 import pytest
+from hexo_motion.datasets.gait_data import gait_data_dir
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
-GAIT_DATA = pathlib.Path(os.environ.get("HEXO_GAIT_DATA", REPO.parent / "shared" / "data" / "gait"))
+GAIT_DATA = gait_data_dir()
 
 
 def gait_file(name: str) -> pathlib.Path:

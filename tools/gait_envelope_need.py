@@ -2,7 +2,8 @@
 """Velocity and acceleration real walkers need, per joint (the measurement behind the joint
 limits' velocity_max/acceleration_max in config/hexo_motion.yaml; docs/decisions.md).
 
-    python tools/gait_envelope_need.py [../shared/data/gait]
+    python tools/gait_envelope_need.py [gait data folder]    # in `make shell`; default: the folder of
+                                                             # hexo_motion.datasets.gait_data.gait_data_dir()
 """
 import collections
 import csv
@@ -13,7 +14,11 @@ import numpy as np
 
 
 def main() -> int:
-    root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "gait")
+    if len(sys.argv) > 1:
+        root = pathlib.Path(sys.argv[1])
+    else:
+        from hexo_motion.datasets.gait_data import gait_data_dir
+        root = gait_data_dir()
     path = root / "nonan_gaitprint_timeseries.csv"
     if not path.exists():
         print(f"no gait data at {root}: nothing measured")

@@ -48,7 +48,7 @@ def test_force_strikes_and_toe_offs_at_the_low_threshold_crossing():
     t = np.arange(0.0, hs[-1] - 0.05, 1.0 / fs)
     rng = np.random.default_rng(0)
     load = trapezoid_load(t, hs[:-1], to) + rng.normal(0.0, 0.005 * BW, t.size)
-    events = detect_force_events(t, load, leg="L", body_weight=BW)
+    events = detect_force_events(t, load, leg="left", body_weight=BW)
     got_hs, got_to = heel_strikes(events), toe_offs(events)
     # Independent expectation: the 5 % crossing of a linear ramp, 0.05 * RAMP after the contact
     # start and before its end. Noise of 0.5 % BW on a 18.75 kN/s ramp moves it by ~0.2 ms, and
@@ -69,7 +69,7 @@ def test_swing_noise_below_hysteresis_gives_no_events():
     rng = np.random.default_rng(3)
     # Noise up to ~15 % BW peaks (3 % sigma) crosses the 5 % level often but never reaches 20 %.
     load = np.clip(rng.normal(0.0, 0.03 * BW, t.size), -0.15 * BW, 0.15 * BW)
-    assert detect_force_events(t, load, leg="R", body_weight=BW) == []
+    assert detect_force_events(t, load, leg="right", body_weight=BW) == []
 
 
 def test_bounce_inside_refractory_time_is_rejected_with_a_reason():
@@ -78,7 +78,7 @@ def test_bounce_inside_refractory_time_is_rejected_with_a_reason():
     load = trapezoid_load(t, hs[:-1], to)
     k = 2  # heel bounce: 60 ms after the third strike the load drops to zero for 20 ms
     load[(t > hs[k] + 0.06) & (t < hs[k] + 0.08)] = 0.0
-    events = detect_force_events(t, load, leg="L", body_weight=BW)
+    events = detect_force_events(t, load, leg="left", body_weight=BW)
     rejected = [e for e in events if not e.accepted]
     assert [e.type for e in rejected] == ["toe_off", "heel_strike"]
     assert "bounce" in rejected[0].reason
@@ -93,7 +93,7 @@ def test_missed_strike_flags_the_double_length_cycle():
     keep = np.ones(len(to), dtype=bool)
     keep[6] = False                     # the shoe sees nothing during the 7th stance
     load = trapezoid_load(t, hs[:-1][keep], to[keep])
-    strikes = [e for e in detect_force_events(t, load, leg="L", body_weight=BW) if e.is_heel_strike]
+    strikes = [e for e in detect_force_events(t, load, leg="left", body_weight=BW) if e.is_heel_strike]
     assert len(strikes) == len(hs) - 2
     bad = [e for e in strikes if e.accepted and not e.cycle_valid][1:]   # [0] is the first strike
     assert len(bad) == 1
@@ -110,11 +110,11 @@ def test_auto_calibrated_weight_matches_the_known_weight():
     t = np.arange(0.0, hs[-1] - 0.05, 1.0 / FS)
     rng = np.random.default_rng(5)
     load = trapezoid_load(t, hs[:-1], to, peak=1.1) + rng.normal(0.0, 0.01 * BW, t.size)
-    det = ForceEventDetector("L")                     # weight unknown
+    det = ForceEventDetector("left")                     # weight unknown
     auto = []
     for ti, li in zip(t, load):
         auto += det.update(ti, li)
-    known = detect_force_events(t, load, leg="L", body_weight=BW)
+    known = detect_force_events(t, load, leg="left", body_weight=BW)
     # Stance peaks are 1.1 BW (+ noise), the calibration divides by peak_load_ratio = 1.1.
     assert det.calibrated and det.weight == pytest.approx(BW, rel=0.05)
     # The first contact runs on the bootstrap thresholds; every later strike agrees within 1 sample.
@@ -126,8 +126,8 @@ def test_heel_and_forefoot_are_summed():
     hs, to = contact_times(n_cycles=4, jitter=0.0)
     t = np.arange(0.0, hs[-1] - 0.05, 1.0 / FS)
     load = trapezoid_load(t, hs[:-1], to)
-    split = detect_force_events(t, 0.3 * load, 0.7 * load, leg="R", body_weight=BW)
-    total = detect_force_events(t, load, leg="R", body_weight=BW)
+    split = detect_force_events(t, 0.3 * load, 0.7 * load, leg="right", body_weight=BW)
+    total = detect_force_events(t, load, leg="right", body_weight=BW)
     np.testing.assert_allclose(heel_strikes(split), heel_strikes(total))
 
 
@@ -135,7 +135,7 @@ def test_recording_that_starts_loaded_reports_no_first_strike():
     t = np.arange(0.0, 3.0, 1.0 / FS)
     hs = np.array([-0.2, 1.0, 2.0])
     load = trapezoid_load(t, hs, hs + 0.6)
-    events = detect_force_events(t, load, leg="L", body_weight=BW)
+    events = detect_force_events(t, load, leg="left", body_weight=BW)
     np.testing.assert_allclose(heel_strikes(events), [1.0 + 0.05 * RAMP, 2.0 + 0.05 * RAMP], atol=1.5 / FS)
     assert toe_offs(events)[0] == pytest.approx(0.4 - 0.05 * RAMP, abs=1.5 / FS)
 
@@ -192,11 +192,11 @@ def test_detector_bad_parameters():
     with pytest.raises(ValueError, match="leg"):
         ForceEventDetector("X", body_weight=BW)
     with pytest.raises(ValueError, match="off_fraction"):
-        ForceEventDetector("L", body_weight=BW, on_fraction=0.1, off_fraction=0.2)
+        ForceEventDetector("left", body_weight=BW, on_fraction=0.1, off_fraction=0.2)
     with pytest.raises(ValueError, match="body_weight"):
-        ForceEventDetector("L", body_weight=-3.0)
+        ForceEventDetector("left", body_weight=-3.0)
     with pytest.raises(ValueError, match="sign"):
-        GyroEventDetector("L", sign=2)
+        GyroEventDetector("left", sign=2)
     with pytest.raises(ValueError, match="strictly increasing"):
         detect_force_events([0.0, 0.0, 0.1], [0.0, 1.0, 2.0], body_weight=BW)
     with pytest.raises(ValueError, match="shape"):
@@ -239,7 +239,7 @@ def test_gyro_strike_is_the_midpoint_of_zero_crossing_and_landing_dip():
     periods = np.array([1.05, 1.0, 0.98, 1.1, 1.02, 0.95, 1.0, 1.04])
     amps = np.array([5.0, 5.5, 4.8, 5.2, 2.6, 2.4, 2.5, 2.7])  # amplitude halves mid-walk
     t, rate, feats = synthetic_walk(periods, amps)
-    events = detect_gyro_events(t, rate, leg="R", smoothing_s=0.0)
+    events = detect_gyro_events(t, rate, leg="right", smoothing_s=0.0)
     expected = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])
     got = heel_strikes(events)
     # The sinusoidal dip has its minimum exactly at its analytic centre: error < 1 sample.
@@ -292,8 +292,8 @@ def test_tracker_uses_force_and_falls_back_to_gyro_without_double_counting():
     strikes = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])
     load = trapezoid_load(t, strikes, strikes + 0.6)
     load[(t > 4.4) & (t < 7.4)] = np.nan            # shoe signal lost for three cycles
-    tracker = LegEventTracker("L", ForceEventDetector("L", body_weight=BW),
-                              GyroEventDetector("L", smoothing_s=0.0))
+    tracker = LegEventTracker("left", ForceEventDetector("left", body_weight=BW),
+                              GyroEventDetector("left", smoothing_s=0.0))
     events = []
     for ti, li, ri in zip(t, load, rate):
         events += tracker.update(ti, heel=li, gyro_rate=ri)
@@ -305,7 +305,7 @@ def test_tracker_uses_force_and_falls_back_to_gyro_without_double_counting():
     np.testing.assert_allclose(got, strikes, atol=0.01)
     assert all(e.cycle_valid for e in hs[1:])
     with pytest.raises(ValueError, match="needs"):
-        LegEventTracker("L")
+        LegEventTracker("left")
 
 
 def test_match_events_by_hand():
@@ -317,7 +317,7 @@ def test_match_events_by_hand():
 
 
 def test_event_is_a_value_object():
-    e = GaitEvent(1.0, "L", "heel_strike")
+    e = GaitEvent(1.0, "left", "heel_strike")
     assert e.is_heel_strike and e.accepted and math.isnan(e.cycle_duration)
     with pytest.raises(Exception):
         e.time = 2.0
@@ -328,12 +328,12 @@ def test_cycles_from_events_keep_the_validator_verdicts():
     t = np.arange(0.0, hs[-1] - 0.05, 1.0 / FS)
     keep = np.ones(len(to), dtype=bool)
     keep[4] = False                                      # missed stance -> one 2 s cycle
-    events = detect_force_events(t, trapezoid_load(t, hs[:-1][keep], to[keep]), leg="R", body_weight=BW)
+    events = detect_force_events(t, trapezoid_load(t, hs[:-1][keep], to[keep]), leg="right", body_weight=BW)
     cycles = cycles_from_events(events)
     assert len(cycles) == keep.sum() - 1                 # between consecutive accepted strikes
     assert [c.valid for c in cycles] == [True] * 3 + [False] + [True] * (len(cycles) - 4)
     assert cycles[3].duration == pytest.approx(2.0, abs=0.01) and "missed" in cycles[3].reason
-    assert all(c.leg == "R" for c in cycles) and cycles_from_events(events, leg="L") == []
+    assert all(c.leg == "right" for c in cycles) and cycles_from_events(events, leg="left") == []
 
 
 def test_tracker_switches_to_gyro_when_the_shoe_reads_a_stuck_zero():
@@ -342,8 +342,8 @@ def test_tracker_switches_to_gyro_when_the_shoe_reads_a_stuck_zero():
     strikes = np.array([0.5 * (f["zc"] + f["dip"]) for f in feats])     # 1.29, 2.29, ...
     load = trapezoid_load(t, strikes, strikes + 0.6)
     load[t > 5.5] = 0.0                               # finite but dead from 5.5 s on
-    tracker = LegEventTracker("R", ForceEventDetector("R", body_weight=BW),
-                              GyroEventDetector("R", smoothing_s=0.0), force_silence_s=1.2,
+    tracker = LegEventTracker("right", ForceEventDetector("right", body_weight=BW),
+                              GyroEventDetector("right", smoothing_s=0.0), force_silence_s=1.2,
                               silent_strikes=1)
     events, sources = [], []
     for ti, li, ri in zip(t, load, rate):

@@ -13,12 +13,12 @@ from hexo_motion.core.gait_event_detection import ForceEventDetector, LegEventTr
 from hexo_motion.core.gait_phase import GaitPhaseTracker, PhaseEstimator, phase_from_events
 
 
-def strike(t, dt=math.nan, valid=True, accepted=True, leg="L", detected_at=None):
+def strike(t, dt=math.nan, valid=True, accepted=True, leg="left", detected_at=None):
     return GaitEvent(float(t), leg, "heel_strike", accepted, valid, "", dt,
                      float(t if detected_at is None else detected_at), "test")
 
 
-def strikes_from_times(times, leg="L"):
+def strikes_from_times(times, leg="left"):
     """Events judged by a real validator (so missed strikes are flagged as the detectors do)."""
     v = StrikeValidator()
     out = []
@@ -29,7 +29,7 @@ def strikes_from_times(times, leg="L"):
 
 
 def test_phase_is_linear_between_strikes_with_slope_one_over_T():
-    est = PhaseEstimator("L")
+    est = PhaseEstimator("left")
     for t in (0.0, 1.0, 2.0, 3.0):
         est.on_event(strike(t, 1.0 if t else math.nan, valid=t > 0))
     assert est.cycle_duration == pytest.approx(1.0)
@@ -41,13 +41,13 @@ def test_phase_is_linear_between_strikes_with_slope_one_over_T():
 
 
 def test_phase_saturates_below_one_when_the_strike_is_late():
-    est = PhaseEstimator("R", max_phase=0.99)
-    est.on_event(strike(0.0, valid=False, leg="R"))
-    est.on_event(strike(1.0, 1.0, leg="R"))
+    est = PhaseEstimator("right", max_phase=0.99)
+    est.on_event(strike(0.0, valid=False, leg="right"))
+    est.on_event(strike(1.0, 1.0, leg="right"))
     s = est.phase_at(2.3)                     # 1.3 cycles without a strike
     assert s.phase == pytest.approx(0.99) and s.saturated and s.rate == 0.0
     assert s.nominal_rate == pytest.approx(1.0)
-    s = est.update(2.35, [strike(2.3, 1.3, leg="R", detected_at=2.35)])
+    s = est.update(2.35, [strike(2.3, 1.3, leg="right", detected_at=2.35)])
     # Re-anchored at the strike instant, not at the detection: already 0.05 / T into the cycle.
     assert s.phase == pytest.approx(0.05 / est.cycle_duration)
     assert not s.saturated
@@ -59,11 +59,11 @@ def test_phase_monotonic_in_range_and_wraps_only_at_accepted_strikes():
     times = np.r_[0.0, np.cumsum(durations)]
     times = np.delete(times, 12)                         # one strike missed
     events = strikes_from_times(times)
-    bounce = GaitEvent(times[5] + 0.08, "L", "heel_strike", False, False, "double strike", 0.08,
+    bounce = GaitEvent(times[5] + 0.08, "left", "heel_strike", False, False, "double strike", 0.08,
                        times[5] + 0.1, "test")              # rejected events must not re-anchor
     events.append(bounce)
     t = np.arange(0.0, times[-1] + 0.5, 0.002)
-    z, rate = phase_from_events(t, events, "L")
+    z, rate = phase_from_events(t, events, "left")
     assert np.all((z >= 0.0) & (z < 1.0))
     dz = np.diff(z)
     wraps = np.flatnonzero(dz < 0)
@@ -77,7 +77,7 @@ def test_phase_monotonic_in_range_and_wraps_only_at_accepted_strikes():
                                     {"estimator": "ewma", "ewma_alpha": 0.5}])
 def test_missed_strike_does_not_change_the_cycle_estimate(params):
     times = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 7.0]           # the strike at 5.0 was missed
-    est = PhaseEstimator("L", **params)
+    est = PhaseEstimator("left", **params)
     history = []
     for e in strikes_from_times(times):
         est.on_event(e)
@@ -88,7 +88,7 @@ def test_missed_strike_does_not_change_the_cycle_estimate(params):
 
 def test_median_of_three_follows_a_cadence_step_in_two_cycles():
     times = np.cumsum(np.r_[0.0, np.full(6, 1.0), np.full(4, 0.8)])
-    est = PhaseEstimator("L", estimator="median", history=3)
+    est = PhaseEstimator("left", estimator="median", history=3)
     estimates = []
     for i, e in enumerate(strikes_from_times(times)):
         est.on_event(e)
@@ -102,7 +102,7 @@ def test_median_of_three_follows_a_cadence_step_in_two_cycles():
 def test_ewma_follows_a_cadence_step_geometrically():
     times = np.cumsum(np.r_[0.0, np.full(6, 1.0), np.full(5, 0.8)])
     a = 0.5
-    est = PhaseEstimator("L", estimator="ewma", ewma_alpha=a)
+    est = PhaseEstimator("left", estimator="ewma", ewma_alpha=a)
     for i, e in enumerate(strikes_from_times(times)):
         est.on_event(e)
         n_new = i - 6
@@ -111,7 +111,7 @@ def test_ewma_follows_a_cadence_step_geometrically():
 
 
 def test_before_first_strike_and_when_stale():
-    est = PhaseEstimator("L", initial_cycle_s=1.2, stale_after_s=3.0)
+    est = PhaseEstimator("left", initial_cycle_s=1.2, stale_after_s=3.0)
     s = est.phase_at(0.5)
     assert s.phase == 0.0 and s.rate == 0.0 and not s.valid and not s.calibrated
     est.on_event(strike(1.0, valid=False))
@@ -121,14 +121,14 @@ def test_before_first_strike_and_when_stale():
 
 
 def test_events_of_the_other_leg_and_toe_offs_are_ignored():
-    est = PhaseEstimator("L")
-    est.on_event(strike(1.0, leg="R"))
-    est.on_event(GaitEvent(1.0, "L", "toe_off"))
+    est = PhaseEstimator("left")
+    est.on_event(strike(1.0, leg="right"))
+    est.on_event(GaitEvent(1.0, "left", "toe_off"))
     assert est.anchor is None
 
 
 def test_time_going_backwards_is_an_error():
-    est = PhaseEstimator("L")
+    est = PhaseEstimator("left")
     est.phase_at(2.0)
     with pytest.raises(ValueError, match="backwards"):
         est.phase_at(1.0)
@@ -140,7 +140,7 @@ def test_time_going_backwards_is_an_error():
 ])
 def test_bad_parameters(params, message):
     with pytest.raises(ValueError, match=message):
-        PhaseEstimator("L", **params)
+        PhaseEstimator("left", **params)
 
 
 def test_tracker_end_to_end_from_force_samples():
@@ -150,15 +150,15 @@ def test_tracker_end_to_end_from_force_samples():
     load = np.zeros_like(t)
     for a in hs:
         load[(t >= a) & (t < a + 0.65)] = 700.0
-    tracker = GaitPhaseTracker(LegEventTracker("R", ForceEventDetector("R", body_weight=700.0)),
-                               PhaseEstimator("R"))
+    tracker = GaitPhaseTracker(LegEventTracker("right", ForceEventDetector("right", body_weight=700.0)),
+                               PhaseEstimator("right"))
     states = [tracker.update(ti, heel=li)[0] for ti, li in zip(t, load)]
     z = np.array([s.phase for s in states])
     i = np.searchsorted(t, hs[-2] + 0.55)
     assert states[i].cycle_duration == pytest.approx(1.1, abs=0.005)
     assert z[i] == pytest.approx(0.5, abs=0.01)
     with pytest.raises(ValueError, match="leg"):
-        GaitPhaseTracker(LegEventTracker("R", ForceEventDetector("R", body_weight=700.0)), PhaseEstimator("L"))
+        GaitPhaseTracker(LegEventTracker("right", ForceEventDetector("right", body_weight=700.0)), PhaseEstimator("left"))
 
 
 def test_gyro_to_phase_follows_a_cadence_step_end_to_end():
@@ -178,7 +178,7 @@ def test_gyro_to_phase_follows_a_cadence_step_end_to_end():
         m = (u >= 0.96) & (u < 1.08)
         rate[m] -= 3.0 * np.sin(np.pi * (u[m] - 0.96) / 0.12)
     true_strikes = starts + 0.99 * periods        # midpoint of the zero crossing (0.96) and dip (1.02)
-    tracker = GaitPhaseTracker(LegEventTracker("L", gyro=GyroEventDetector("L", smoothing_s=0.0)))
+    tracker = GaitPhaseTracker(LegEventTracker("left", gyro=GyroEventDetector("left", smoothing_s=0.0)))
     durations = {}
     for ti, ri in zip(t, rate):
         state, events = tracker.update(ti, gyro_rate=ri)

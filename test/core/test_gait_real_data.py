@@ -16,7 +16,7 @@ import pytest
 
 from hexo_test_data import gait_file
 from hexo_motion.bench import gait_detection as bench
-from hexo_motion.core import gait_data as gd
+from hexo_motion.datasets import gait_data as gd
 
 realdata = pytest.mark.realdata
 
@@ -32,7 +32,7 @@ def test_ipol_loaders_match_the_csv_rows():
     with io.TextIOWrapper(gzip.open(gait_file(gd.IPOL_RAW_FILE)), encoding="utf-8") as fh:
         rows = [r for _, r in zip(range(6000), csv.DictReader(fh))]
     first = [r for r in rows if (r["subject"], r["trial"], r["side"]) == ("1", "1", "R")]
-    trial = raw[("1", 1, "R")]
+    trial = raw[("1", 1, "right")]
     assert first, "expected subject 1 trial 1 R in the first rows"
     for r in first[:50]:
         i = int(r["sample"])
@@ -40,7 +40,7 @@ def test_ipol_loaders_match_the_csv_rows():
         np.testing.assert_allclose(trial.gyr[i], [float(r["gyr_x"]), float(r["gyr_y"]), float(r["gyr_z"])])
         np.testing.assert_allclose(trial.acc[i], [float(r["acc_x"]), float(r["acc_y"]), float(r["acc_z"])])
     assert trial.rate_hz == pytest.approx(100.0)
-    steps = ann[("1", 1, "L")]
+    steps = ann[("1", 1, "left")]
     assert steps.toe_off_sample[0] == 527 and steps.heel_strike_sample[0] == 574
     assert steps.age == 49 and steps.height_cm == 175.0
     assert np.all(steps.toe_off_sample < steps.heel_strike_sample)
@@ -52,8 +52,8 @@ def test_ipol_loaders_match_the_csv_rows():
 @realdata
 def test_nonan_loader_and_partial_cycles():
     recs = gd.load_nonan(gait_file(gd.NONAN_FILE))
-    assert sorted(recs) == [("gaitprint_healthy_middle", 1, "L"), ("gaitprint_healthy_middle", 1, "R"),
-                            ("gaitprint_healthy_young", 1, "L"), ("gaitprint_healthy_young", 1, "R")]
+    assert sorted(recs) == [("gaitprint_healthy_middle", 1, "left"), ("gaitprint_healthy_middle", 1, "right"),
+                            ("gaitprint_healthy_young", 1, "left"), ("gaitprint_healthy_young", 1, "right")]
     for rec in recs.values():
         assert rec.rate_hz == pytest.approx(200.0) and len(rec.time_s) == 10000
         assert np.isnan(rec.speed_m_s)

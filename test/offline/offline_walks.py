@@ -25,12 +25,12 @@ def synthetic_walk(name="synthetic_S1_t1", strides=12, stride=1.1, rate=200.0, o
     pos = np.column_stack([gait_curves(zl, **shape), gait_curves(zr, **shape)])
     pos += noise * rng.standard_normal(pos.shape)
     k = np.arange(strides)
-    stance = {"L": np.column_stack([k, k + 0.6]) * stride}
+    stance = {"left": np.column_stack([k, k + 0.6]) * stride}
     rk = np.arange(-1, strides)
     r = np.column_stack([rk + offset, rk + offset + 0.6]) * stride
     r = r[(r[:, 1] > 0) & (r[:, 0] < end)]
     r[r[:, 0] < 0, 0] = -math.inf
-    stance["R"] = r
+    stance["right"] = r
     subject = name.split("_")[1]
     return Walk(name, "synthetic", subject, "synthetic", 1, math.nan, 70.0, t, pos, stance, t, {},
                 stride, False, "", "synthetic test walk")

@@ -53,7 +53,7 @@ def test_nonan_walk_round_trip_matches_the_csv(tmp_path):
     assert max(load_l.max(), load_r.max()) <= importer.ADULT_MASS * importer.GRAVITY + 1e-9
     assert [m.log_time for m, _ in shoes] == [_ns(r["time_s"]) for r in rows["L"]]
     # foot "IMU" from the segment pitch: orientation = pitch about y
-    imu = _read(bag, importer.TOPIC_FOOT_IMU["L"])
+    imu = _read(bag, importer.TOPIC_FOOT_IMU["left"])
     pitch = np.array([float(r["foot_pitch_rad"]) for r in rows["L"]])
     got = np.array([2 * math.atan2(q.orientation.y, q.orientation.w) for _, q in imu])
     np.testing.assert_allclose(got, pitch, atol=1e-12)
@@ -106,7 +106,7 @@ def test_cache_reuses_and_refuses_to_overwrite(tmp_path):
     assert importer.import_files([src], out, cache=True) == [bag]
     assert (bag / "metadata.yaml").stat().st_mtime_ns == stamp            # reused, not rewritten
     assert bag_main(["import", str(src), "--out", str(out)]) == 2          # exists, no --cache
-    assert importer.read_custom_data(bag)["mirrored_leg"] == "R"
+    assert importer.read_custom_data(bag)["mirrored_leg"] == "right"
 
 
 def test_unknown_format_is_a_clear_error(tmp_path, capsys):

@@ -12,6 +12,7 @@ from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycles import phase_from_times, resample_cycle  # noqa: E402
 from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402
 from hexo_motion.core.gait_event_detection import detect_force_events  # noqa: E402
+from hexo_motion.offline.shoe_model import shoe_forces  # noqa: E402
 from hexo_motion.core.promp import ProMP  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
 from hexo_motion.offline.cli import learn_main  # noqa: E402
@@ -43,12 +44,12 @@ def test_learning_from_a_bag_equals_promp_fit_on_the_same_cycles(tmp_path):
     bag = importer.write_walk(walk, tmp_path / walk.name, __file__)
     model, report = learn_from_bags([bag])
     # (a) the core directly on the same force arrays: identical cycles, identical model
-    forces = importer.shoe_forces(walk.shoe_time_s, walk.stance, walk.body_mass_kg * importer.GRAVITY)
+    forces = shoe_forces(walk.shoe_time_s, walk.stance, walk.body_mass_kg * importer.GRAVITY)
     hs = {leg: heel_strikes(detect_force_events(walk.shoe_time_s, forces[:, 2 * k], forces[:, 2 * k + 1], leg))
-          for k, leg in enumerate("LR")}
+          for k, leg in enumerate(("left", "right"))}
     # the right foot is in stance at the first sample: a strike there (if any) opens no cycle
-    hs["R"] = hs["R"][hs["R"] > walk.shoe_time_s[0]]
-    demos = _paired_demos(walk.time_s, walk.positions, hs["L"], hs["R"])
+    hs["right"] = hs["right"][hs["right"] > walk.shoe_time_s[0]]
+    demos = _paired_demos(walk.time_s, walk.positions, hs["left"], hs["right"])
     direct = ProMP.fit(demos, NAMES)
     assert report.demos.shape == (9, E, 4) and len(demos) == 9
     np.testing.assert_allclose(model.mean_w, direct.mean_w, atol=1e-12)

@@ -28,14 +28,14 @@ def test_every_subject_is_held_out_once_and_the_outlier_is_flagged(walks):
     assert [w["unit"] for w in res["walks"]] == ["A", "B", "C", "Z"]
     for unit, u in res["units"].items():
         assert u["training_units"] == 3                     # the other three, never itself
-        s = u["legs"]["L"]["summary"]["promp"]
+        s = u["legs"]["left"]["summary"]["promp"]
         assert s["knee"]["after"] < s["knee"]["before"]
     z = res["units"]["Z"]["unlike_training"]
     assert any("odd: 0 of 3 training units" in x for x in z)
     assert any("farther from the mean" in x for x in z)
     assert res["units"]["A"]["unlike_training"] == []
     # Z starts farther from the model than any typical subject
-    before = {u: v["legs"]["L"]["summary"]["promp"]["knee"]["before"] for u, v in res["units"].items()}
+    before = {u: v["legs"]["left"]["summary"]["promp"]["knee"]["before"] for u, v in res["units"].items()}
     assert before["Z"] > 2 * max(before[u] for u in "ABC")
     text = loso.format_loso(res)
     assert "| Z | L | 1 |" in text and "Paper Table 3" in text

@@ -1,4 +1,4 @@
-"""The shoe-force and cadence models of the importer, checked against their documented properties."""
+"""The shoe-force model (offline.shoe_model) and the cadence model of the importer, checked against their documented properties."""
 import math
 
 import numpy as np
@@ -6,7 +6,8 @@ import pytest
 
 from hexo_motion.core.cycle_segmentation import heel_strikes, toe_offs
 from hexo_motion.core.gait_event_detection import detect_force_events
-from hexo_motion.offline.importer import shoe_forces, stride_time_from_speed
+from hexo_motion.offline.importer import stride_time_from_speed
+from hexo_motion.offline.shoe_model import shoe_forces
 
 W = 700.0
 
@@ -15,7 +16,7 @@ def _stance(stride=1.0, n=6, offset=0.5, stance=0.6):
     k = np.arange(n)
     left = np.column_stack([k, k + stance]) * stride
     right = np.column_stack([k + offset, k + offset + stance]) * stride
-    return {"L": left, "R": right}
+    return {"left": left, "right": right}
 
 
 def test_load_is_shared_never_exceeds_weight_and_rolls_heel_to_forefoot():
@@ -38,7 +39,7 @@ def test_load_is_shared_never_exceeds_weight_and_rolls_heel_to_forefoot():
 def test_the_gait_events_core_finds_the_modelled_strikes_and_toe_offs():
     t = np.arange(0.0, 6.0, 0.005)
     f = shoe_forces(t, _stance(), W)
-    ev = detect_force_events(t, f[:, 0], f[:, 1], "L")
+    ev = detect_force_events(t, f[:, 0], f[:, 1], "left")
     hs, to = heel_strikes(ev), toe_offs(ev)
     # onset on a 60 ms ramp, 5 % threshold: the detected strike lags the modelled one by < 5 ms
     np.testing.assert_allclose(hs, np.arange(6), atol=0.005)

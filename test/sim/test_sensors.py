@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from hexo_sim_node.exoskeleton import CMD_HOLD, CMD_TRACK, FAULTS, MODES, ExoParams, Exoskeleton
-from hexo_sim_node.gait_clock import GRAVITY, LEFT, RIGHT
+from hexo_common.joints import LEGS
+from hexo_sim_node.gait_clock import GRAVITY
 from hexo_sim_node.imu import PelvisImuModel, rotation_from_euler
 from hexo_sim_node.shoes import ShoeModel
 from hexo_sim_node.subjects import get_subject
@@ -25,8 +26,8 @@ def test_heel_strikes_and_toe_offs_in_the_shoes_coincide_with_the_joint_phase(wa
     shoes, imu = ShoeModel(prof.weight_kg), PelvisImuModel(prof)
     ts = np.arange(1.0, 30.0, SHOE_DT)
     f = np.array([shoes.forces(w.clock, t, imu.state(w.clock, t).com_acc_world[2]) for t in ts])  # (n, 2, 2)
-    for leg in (LEFT, RIGHT):
-        load = f[:, leg, :].sum(axis=1)
+    for k, leg in enumerate(LEGS):
+        load = f[:, k, :].sum(axis=1)
         on = (load > 0).astype(int)
         rises = ts[1:][np.diff(on) == 1]
         falls = ts[1:][np.diff(on) == -1]
@@ -50,10 +51,10 @@ def test_heel_strikes_detectable_with_noise_by_a_simple_threshold(walk):
     prof, w = walk
     shoes, rng = ShoeModel(prof.weight_kg), np.random.default_rng(0)
     ts = np.arange(1.0, 20.0, SHOE_DT)
-    heel = np.array([shoes.forces(w.clock, t)[LEFT, 0] for t in ts]) + 2.0 * rng.standard_normal(ts.size)
+    heel = np.array([shoes.forces(w.clock, t)[0, 0] for t in ts]) + 2.0 * rng.standard_normal(ts.size)
     above = heel > 0.05 * prof.weight_kg * GRAVITY
     rises = ts[1:][np.diff(above.astype(int)) == 1]
-    hs = np.array([s.t_heel_strike for s in w.clock.strides_between(LEFT, ts[0] + SHOE_DT, ts[-1])])
+    hs = np.array([s.t_heel_strike for s in w.clock.strides_between("left", ts[0] + SHOE_DT, ts[-1])])
     assert len(rises) == len(hs)
     assert np.all((rises - hs >= 0) & (rises - hs < SHOE_DT + 0.001))
 
@@ -71,9 +72,9 @@ def test_body_weight_shared_between_feet_and_rolled_heel_to_forefoot(walk):
         single += not both
     assert double > 0 and single > 2 * double  # double support ~20 % of the time
     # early stance: heel only; late stance: forefoot only
-    s, _ = w.clock.stride_at(LEFT, 5.0)
-    early = shoes.forces(w.clock, s.t_heel_strike + 0.02 * (s.t_toe_off - s.t_heel_strike))[LEFT]
-    late = shoes.forces(w.clock, s.t_heel_strike + 0.9 * (s.t_toe_off - s.t_heel_strike))[LEFT]
+    s, _ = w.clock.stride_at("left", 5.0)
+    early = shoes.forces(w.clock, s.t_heel_strike + 0.02 * (s.t_toe_off - s.t_heel_strike))[0]
+    late = shoes.forces(w.clock, s.t_heel_strike + 0.9 * (s.t_toe_off - s.t_heel_strike))[0]
     assert early[1] == 0 and early[0] > 0 and late[0] == 0 and late[1] > 0
 
 
@@ -82,7 +83,7 @@ def test_mean_vertical_force_over_whole_strides_is_body_weight():
     prof = get_subject("train_3")
     w = VirtualWearer(prof, seed=1)
     shoes, imu = ShoeModel(prof.weight_kg, impact_fraction=0.0), PelvisImuModel(prof)
-    hs = [s.t_heel_strike for s in w.clock.strides_between(LEFT, 1.0, 12.0)]
+    hs = [s.t_heel_strike for s in w.clock.strides_between("left", 1.0, 12.0)]
     ts = np.arange(hs[0], hs[-1], 0.0005)
     total = np.mean([shoes.forces(w.clock, t, imu.state(w.clock, t).com_acc_world[2]).sum() for t in ts])
     assert total == pytest.approx(prof.weight_kg * GRAVITY, rel=0.01)
@@ -243,7 +244,7 @@ def test_shank_gyro_peaks_in_mid_swing():
     prof = get_subject("train_1")
     w = VirtualWearer(prof, seed=3)
     pelvis, shank = PelvisImuModel(prof), ShankImuModel(prof, "left")
-    for s in w.clock.strides_between(LEFT, 2.0, 8.0):
+    for s in w.clock.strides_between("left", 2.0, 8.0):
         ts = s.t_heel_strike + np.linspace(0, 1, 100, endpoint=False) * s.duration
         forward = [-shank.state(w, t, pelvis.state(w.clock, t)).angular_rate[1] for t in ts]
         z_peak = np.argmax(forward) / 100

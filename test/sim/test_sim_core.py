@@ -221,7 +221,7 @@ def test_ground_truth_events_match_the_timeline():
     for t, leg, _ in hs:
         assert 0.0 <= t <= 5.0
     tr = sim.truth
-    assert tr.last_heel_strike[0] == max(t for t, leg, k in hs if leg == 0)
+    assert tr.last_heel_strike[0] == max(t for t, leg, k in hs if leg == "left")
     assert np.all(tr.last_toe_off <= tr.t) and np.all(tr.last_heel_strike <= tr.t)
 
 

@@ -51,7 +51,7 @@ def test_node_publishes_ground_truth_and_clock_and_stops_after_duration():
         truth_events = [e for e in sim.sim.events]
         assert len(events) == len(truth_events) >= 2
         for msg, (t, leg, kind) in zip(events, truth_events):
-            assert msg.leg == ("left", "right")[leg] and msg.source == "ground_truth"
+            assert msg.leg == leg and msg.source == "ground_truth"
             assert msg.type == (msg.HEEL_STRIKE if kind == "heel_strike" else msg.TOE_OFF)
             assert msg.event_time.sec + msg.event_time.nanosec * 1e-9 == pytest.approx(1000.0 + t, abs=1e-6)
         sim.close()

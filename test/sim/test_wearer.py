@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from hexo_sim_node.gait_clock import LEFT, RIGHT
 from hexo_sim_node.gait_shape import NORMATIVE_HIP, NORMATIVE_KNEE, fit_periodic_fourier, smooth_phase_warp
 from hexo_sim_node.subjects import SubjectProfile, get_subject, load_subjects, profile_from_dict
 from hexo_sim_node.wearer import VirtualWearer
@@ -102,7 +101,7 @@ def test_phase_warp_maps_toe_off_and_is_monotone(s):
 # ------------------------------------------------------------------ timing
 def test_legs_are_half_a_cycle_apart():
     w = VirtualWearer(get_subject("normative"), seed=0)
-    hs_l, hs_r = _heel_strikes(w, LEFT, 20.0), _heel_strikes(w, RIGHT, 20.0)
+    hs_l, hs_r = _heel_strikes(w, "left", 20.0), _heel_strikes(w, "right", 20.0)
     stride = np.diff(hs_l).mean()
     # every right strike lies half a stride after the preceding left strike
     for t in hs_r[1:-1]:
@@ -115,7 +114,7 @@ def test_legs_are_half_a_cycle_apart():
 
 def test_half_cycle_offset_holds_on_average_with_variability():
     w = VirtualWearer(get_subject("new_older_unstable"), seed=4)
-    phases = [w.clock.phase(RIGHT, t)[0] for t in _heel_strikes(w, LEFT, 120.0)[1:]]
+    phases = [w.clock.phase("right", t)[0] for t in _heel_strikes(w, "left", 120.0)[1:]]
     assert np.mean(phases) == pytest.approx(0.5, abs=0.03)
     assert np.std(phases) > 0.01  # and it does vary
 
@@ -124,7 +123,7 @@ def test_speed_change_changes_cadence_as_dynamic_similarity_predicts():
     """Stride length ~ v^0.6 at a fixed leg length, so cadence ~ v^0.4: 1.6 vs 0.9 m/s -> x1.259."""
     prof = get_subject("new_speed_changes")  # 0.9 m/s during 10-18 s, 1.6 m/s during 29-38 s
     w = VirtualWearer(prof, seed=2)
-    hs = _heel_strikes(w, LEFT, 45.0)
+    hs = _heel_strikes(w, "left", 45.0)
 
     def cadence(t0, t1):
         inside = hs[(hs >= t0) & (hs <= t1)]
@@ -138,8 +137,8 @@ def test_speed_change_changes_cadence_as_dynamic_similarity_predicts():
 def test_stance_fraction_and_hip_range_vary_with_speed():
     prof = get_subject("new_speed_changes")
     w = VirtualWearer(prof, seed=2)
-    slow = [s for s in w.clock.strides_between(LEFT, 11.0, 17.0)]
-    fast = [s for s in w.clock.strides_between(LEFT, 30.5, 37.0)]
+    slow = [s for s in w.clock.strides_between("left", 11.0, 17.0)]
+    fast = [s for s in w.clock.strides_between("left", 30.5, 37.0)]
     assert np.mean([s.stance_fraction for s in slow]) > np.mean([s.stance_fraction for s in fast]) + 0.01
 
     def hip_range(t0, t1):
@@ -165,13 +164,13 @@ def test_same_seed_same_walk_other_seed_other_walk():
 def test_stride_time_variability_matches_the_profile():
     for name, cv in (("train_1", 0.015), ("new_older_unstable", 0.045)):
         w = VirtualWearer(get_subject(name), seed=1)
-        d = np.diff(_heel_strikes(w, LEFT, 300.0))
+        d = np.diff(_heel_strikes(w, "left", 300.0))
         measured = d.std() / d.mean()
         # a stride is two steps: CV(sum of 2 iid) = CV / sqrt(2), irregular steps add to it
         assert measured >= cv / math.sqrt(2) * 0.8, (name, measured)
         assert measured <= cv * 3.0, (name, measured)
     w_unstable = VirtualWearer(get_subject("new_older_unstable"), seed=1)
-    assert sum(s.irregular for s in w_unstable.clock.strides_between(LEFT, 0.0, 300.0)) >= 5
+    assert sum(s.irregular for s in w_unstable.clock.strides_between("left", 0.0, 300.0)) >= 5
 
 
 def test_velocity_is_the_derivative_of_position():

@@ -266,7 +266,7 @@ def test_bad_input_is_counted_never_raised():
 
 
 def test_constructor_refuses_bad_settings():
-    with pytest.raises(ValueError, match="cannot tell their leg"):
+    with pytest.raises(ValueError, match="cannot tell the leg of joint 'hip'"):
         ViewCore(joint_names=["hip"])
     with pytest.raises(ValueError, match="bins"):
         ViewCore(bins=3)

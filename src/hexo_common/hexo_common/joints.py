@@ -1,12 +1,19 @@
-"""Joint-name conventions shared by the packages: a joint's leg is the prefix of its name."""
+"""Joint-name and leg conventions shared by the packages: a joint's leg is the prefix of its name.
+
+The one leg vocabulary is :data:`LEGS` ("left", "right"): topics, dictionaries keyed by leg,
+results files. :data:`LEG_LABEL` is the short form a table or figure prints ("L", "R").
+"""
 from __future__ import annotations
 
 LEGS = ("left", "right")
+LEG_LABEL = {"left": "L", "right": "R"}
 
 
-def leg_of(joint: str) -> str | None:
-    """"left"/"right" from a joint name's prefix (e.g. "left_knee"), None when it has neither."""
+def leg_of(joint: str) -> str:
+    """The leg ("left"/"right") of a joint, from its name's prefix (e.g. "left_knee" -> "left").
+
+    Raises ValueError naming the joint when its name starts with neither leg."""
     for leg in LEGS:
         if joint.startswith(leg):
             return leg
-    return None
+    raise ValueError(f"cannot tell the leg of joint {joint!r} (joint names must start with 'left' or 'right')")

@@ -20,11 +20,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from hexo_common.joints import LEGS
 
 from .subjects import SubjectProfile
 
-LEFT, RIGHT = 0, 1
-LEGS = ("left", "right")
 GRAVITY = 9.80665
 
 #: Dimensionless speed v / sqrt(g L) of the normative landmark curves (1.2 m/s for L = 0.93 m).
@@ -62,7 +61,7 @@ def nominal_stance_fraction(profile: SubjectProfile, speed: float) -> float:
 class Stride:
     """One leg's gait cycle: heel strike -> toe-off -> next heel strike."""
 
-    leg: int
+    leg: str              # "left" | "right"
     index: int            # stride number of this leg (0 = first stride that starts in the walk)
     t_heel_strike: float  # s
     t_toe_off: float      # s
@@ -93,15 +92,15 @@ class GaitClock:
         t0 = t_start - nominal_stride_time(profile, profile.speed_at(t_start)) * 3.0
         self._step_times: list[float] = [t0]
         self._step_irregular: list[bool] = [False]
-        self._strides: tuple[list[Stride], list[Stride]] = ([], [])
-        self._starts: tuple[list[float], list[float]] = ([], [])
+        self._strides: dict[str, list[Stride]] = {leg: [] for leg in LEGS}
+        self._starts: dict[str, list[float]] = {leg: [] for leg in LEGS}
         self._extend(t_start + 5.0)
 
     # -- generation --------------------------------------------------------------------------
-    def _next_step_duration(self, t: float, leg: int) -> tuple[float, bool]:
+    def _next_step_duration(self, t: float, leg: str) -> tuple[float, bool]:
         p, rng = self.profile, self._rng
         nominal = 0.5 * nominal_stride_time(p, p.speed_at(t))
-        sign = 1.0 if leg == LEFT else -1.0
+        sign = 1.0 if leg == "left" else -1.0
         factor = (1.0 + sign * 0.5 * p.step_asymmetry) * (1.0 + p.stride_time_cv * rng.standard_normal())
         irregular = bool(rng.random() < p.irregular_step_prob)
         if irregular:
@@ -120,20 +119,19 @@ class GaitClock:
     def _extend(self, t_until: float) -> None:
         """Generate steps until both legs have two complete strides beyond t_until."""
         rng = self._rng
-        while (len(self._strides[LEFT]) < 2 or len(self._strides[RIGHT]) < 2
-               or self._strides[LEFT][-2].t_heel_strike <= t_until
-               or self._strides[RIGHT][-2].t_heel_strike <= t_until):
+        while any(len(self._strides[leg]) < 2 or self._strides[leg][-2].t_heel_strike <= t_until
+                  for leg in LEGS):
             i = len(self._step_times) - 1  # index of the last generated heel strike
-            leg_i = i % 2                   # step i is a LEFT strike when i is even
-            dur, irregular = self._next_step_duration(self._step_times[i], leg_i)
+            leg = LEGS[i % 2]               # step i is a left strike when i is even
+            dur, irregular = self._next_step_duration(self._step_times[i], leg)
             self._step_times.append(self._step_times[i] + dur)
             self._step_irregular.append(irregular)
             if i >= 1:
                 # Step i+1 closes the stride of the leg that struck at step i-1.
                 j = i - 1
-                self._close_stride(j, j % 2, rng)
+                self._close_stride(j, LEGS[j % 2], rng)
 
-    def _close_stride(self, j: int, leg: int, rng: np.random.Generator) -> None:
+    def _close_stride(self, j: int, leg: str, rng: np.random.Generator) -> None:
         p = self.profile
         t_hs, t_next_other, t_end = self._step_times[j], self._step_times[j + 1], self._step_times[j + 2]
         speed = p.speed_at(t_hs)
@@ -151,33 +149,33 @@ class GaitClock:
         self._starts[leg].append(t_hs)
 
     # -- queries -----------------------------------------------------------------------------
-    def stride_at(self, leg: int, t: float) -> tuple[Stride, Stride]:
+    def stride_at(self, leg: str, t: float) -> tuple[Stride, Stride]:
         """The stride of `leg` containing time t, and the one after it."""
         self._extend(t)
         k = bisect.bisect_right(self._starts[leg], t) - 1
         if k < 0:
-            raise ValueError(f"t={t:.3f} s is before the first generated {LEGS[leg]} heel strike "
+            raise ValueError(f"t={t:.3f} s is before the first generated {leg} heel strike "
                              f"({self._starts[leg][0]:.3f} s)")
         strides = self._strides[leg]
         return strides[k], strides[k + 1]
 
-    def phase(self, leg: int, t: float) -> tuple[float, float]:
+    def phase(self, leg: str, t: float) -> tuple[float, float]:
         """(phase in [0, 1), phase rate in 1/s) of `leg` at time t."""
         s, _ = self.stride_at(leg, t)
         return (t - s.t_heel_strike) / s.duration, 1.0 / s.duration
 
-    def strides_between(self, leg: int, t0: float, t1: float) -> list[Stride]:
+    def strides_between(self, leg: str, t0: float, t1: float) -> list[Stride]:
         """Strides of `leg` whose heel strike lies in [t0, t1)."""
         self._extend(t1)
         starts = self._starts[leg]
         lo, hi = bisect.bisect_left(starts, t0), bisect.bisect_left(starts, t1)
         return self._strides[leg][lo:hi]
 
-    def events_between(self, t0: float, t1: float) -> list[tuple[float, int, str]]:
-        """True gait events in [t0, t1), sorted: (time, leg, 'heel_strike' | 'toe_off')."""
+    def events_between(self, t0: float, t1: float) -> list[tuple[float, str, str]]:
+        """True gait events in [t0, t1), sorted: (time, leg, 'heel_strike' | 'toe_off'), leg "left" | "right"."""
         self._extend(t1)
         out = []
-        for leg in (LEFT, RIGHT):
+        for leg in LEGS:
             strides = self._strides[leg]
             k = max(0, bisect.bisect_right(self._starts[leg], t0) - 2)
             for s in strides[k:]:

@@ -20,7 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gait_clock import GRAVITY, LEFT, GaitClock
+from hexo_common.joints import LEGS
+
+from .gait_clock import GRAVITY, GaitClock
 from .subjects import SubjectProfile
 
 TWO_PI = 2.0 * math.pi
@@ -68,7 +70,7 @@ class PelvisImuModel:
         t_step, step_dur = clock.last_step_before(t)
         ws = TWO_PI / step_dur                              # step angular frequency
         ps = TWO_PI * ((t - t_step) / step_dur - self.delay)
-        z_left, zdot_left = clock.phase(LEFT, t)
+        z_left, zdot_left = clock.phase("left", t)
         wz = TWO_PI * zdot_left
         pz = TWO_PI * z_left
 
@@ -119,16 +121,16 @@ class ShankImuModel:
     """
 
     def __init__(self, profile: SubjectProfile, side: str = "left", position_on_shank: float = 0.6):
-        if side not in ("left", "right"):
+        if side not in LEGS:
             raise ValueError(f"shank IMU side must be 'left' or 'right', got {side!r}")
         self.profile = profile
-        self.leg = 0 if side == "left" else 1
+        self.leg = side
         self.thigh = 0.245 * profile.height_m
         self.d = position_on_shank * 0.246 * profile.height_m
         self.h = 1e-3
 
     def state(self, wearer, t: float, pelvis: ImuState) -> ImuState:
-        i = 2 * self.leg
+        i = 2 * LEGS.index(self.leg)                   # the leg's hip in JOINTS order
         now, before, after = wearer.state(t), wearer.state(t - self.h), wearer.state(t + self.h)
         th_t, th_s = now.position[i], now.position[i] - now.position[i + 1]
         w_t, w_s = now.velocity[i], now.velocity[i] - now.velocity[i + 1]

@@ -18,7 +18,9 @@ import math
 
 import numpy as np
 
-from .gait_clock import GRAVITY, LEFT, RIGHT, GaitClock
+from hexo_common.joints import LEGS
+
+from .gait_clock import GRAVITY, GaitClock
 
 
 def _smoothstep01(x: float) -> float:
@@ -38,37 +40,36 @@ class ShoeModel:
 
     def load_shares(self, clock: GaitClock, t: float) -> np.ndarray:
         """Fraction of the body load carried by [left, right] foot (sums to 1 unless both swing)."""
-        sl, _ = clock.stride_at(LEFT, t)
-        sr, _ = clock.stride_at(RIGHT, t)
-        stance = (t < sl.t_toe_off, t < sr.t_toe_off)
-        share = np.zeros(2)
-        if stance[LEFT] and stance[RIGHT]:
-            lead, trail = (LEFT, RIGHT) if sl.t_heel_strike > sr.t_heel_strike else (RIGHT, LEFT)
-            s_lead, s_trail = (sl, sr) if lead == LEFT else (sr, sl)
-            ds = s_trail.t_toe_off - s_lead.t_heel_strike
-            x = 1.0 if ds <= 0 else min(1.0, max(0.0, (t - s_lead.t_heel_strike) / ds))
+        stride = {leg: clock.stride_at(leg, t)[0] for leg in LEGS}
+        stance = {leg: t < stride[leg].t_toe_off for leg in LEGS}
+        share = dict.fromkeys(LEGS, 0.0)
+        if stance["left"] and stance["right"]:
+            lead, trail = (("left", "right") if stride["left"].t_heel_strike > stride["right"].t_heel_strike
+                           else ("right", "left"))
+            ds = stride[trail].t_toe_off - stride[lead].t_heel_strike
+            x = 1.0 if ds <= 0 else min(1.0, max(0.0, (t - stride[lead].t_heel_strike) / ds))
             share[lead] = 1.0 - (1.0 - x) ** 2
             share[trail] = 1.0 - share[lead]
-        elif stance[LEFT]:
-            share[LEFT] = 1.0
-        elif stance[RIGHT]:
-            share[RIGHT] = 1.0
-        return share
+        elif stance["left"]:
+            share["left"] = 1.0
+        elif stance["right"]:
+            share["right"] = 1.0
+        return np.array([share[leg] for leg in LEGS])
 
     def forces(self, clock: GaitClock, t: float, com_acc_z: float = 0.0) -> np.ndarray:
         """[[heel_L, forefoot_L], [heel_R, forefoot_R]] in N (>= 0)."""
         share = self.load_shares(clock, t)
         total = self.mass * max(0.0, GRAVITY + com_acc_z)
         out = np.zeros((2, 2))
-        for leg in (LEFT, RIGHT):
+        for k, leg in enumerate(LEGS):
             s, _ = clock.stride_at(leg, t)
             if t >= s.t_toe_off:
                 continue
             tau = (t - s.t_heel_strike) / (s.t_toe_off - s.t_heel_strike)
-            load = share[leg] * total
+            load = share[k] * total
             heel_part = 1.0 - _smoothstep01((tau - 0.08) / 0.52)
             u = (t - s.t_heel_strike) / self.impact_time
             impact = self.impact_fraction * self.mass * GRAVITY * u * math.exp(1.0 - u) if u < 12.0 else 0.0
-            out[leg, 0] = load * heel_part + impact
-            out[leg, 1] = load * (1.0 - heel_part)
+            out[k, 0] = load * heel_part + impact
+            out[k, 1] = load * (1.0 - heel_part)
         return out

@@ -42,10 +42,10 @@ import can
 import numpy as np
 
 from hexo_can_bridge.protocol import FrameError, HLC_NODE, Protocol, RangeError
+from hexo_common.joints import LEGS
 
 from .fast_codec import SensorEncoder
 from .exoskeleton import FAULTS, MODES, ExoParams, Exoskeleton, JointOutput
-from .gait_clock import LEFT, RIGHT
 from .imu import BackForceSensors, ImuState, PelvisImuModel, ShankImuModel
 from .shoes import ShoeModel
 from .subjects import SubjectProfile, get_subject, load_config
@@ -117,7 +117,7 @@ class SimCore:
         self._build_schedule(dt)
         self.tick = 0
         self.truth: GroundTruth | None = None
-        self.events: list[tuple[float, int, str]] = []   # true (time, leg, 'heel_strike'|'toe_off')
+        self.events: list[tuple[float, str, str]] = []   # true (time, leg, 'heel_strike'|'toe_off')
         self._events_until = 0.0
         self.frame_counts: dict[str, int] = {}
         self.tx_errors = 0
@@ -257,15 +257,15 @@ class SimCore:
         imu = pelvis if self.shank_imu is None else self.shank_imu.state(self.wearer, t, pelvis)
         last_hs = ws.heel_strike_time.copy()
         last_to = np.empty(2)
-        for leg in (LEFT, RIGHT):
-            if t >= ws.toe_off_time[leg]:
-                last_to[leg] = ws.toe_off_time[leg]
+        for k, leg in enumerate(LEGS):
+            if t >= ws.toe_off_time[k]:
+                last_to[k] = ws.toe_off_time[k]
             else:
                 try:
-                    prev, _ = self.wearer.clock.stride_at(leg, ws.heel_strike_time[leg] - 1e-9)
-                    last_to[leg] = prev.t_toe_off
+                    prev, _ = self.wearer.clock.stride_at(leg, ws.heel_strike_time[k] - 1e-9)
+                    last_to[k] = prev.t_toe_off
                 except ValueError:  # no earlier stride generated (cannot happen for t >= 0)
-                    last_to[leg] = ws.heel_strike_time[leg]
+                    last_to[k] = ws.heel_strike_time[k]
         if t >= self._events_until:
             self.events.extend(self.wearer.clock.events_between(self._events_until, t + 1e-12))
             self._events_until = t + 1e-12
@@ -310,9 +310,9 @@ class SimCore:
             v = torques[i] + self._noise("fts_torque_nm", 3)
             return {w.torque.signal(a): v[k] for k, a in enumerate("xyz")}
         if kind == "shoe":
-            leg = LEFT if sub == "left" else RIGHT
+            k = LEGS.index(sub)                         # shoe arrays are per leg in LEGS order
             ff = m.shoes[sub]
-            f = np.maximum(0.0, truth.shoe_forces[leg] * self._shoe_gain[leg] + self._shoe_offset[leg]
+            f = np.maximum(0.0, truth.shoe_forces[k] * self._shoe_gain[k] + self._shoe_offset[k]
                            + self._noise("shoe_n", 2))
             return {ff.signal("heel"): f[0], ff.signal("forefoot"): f[1]}
         if kind == "status":

@@ -24,8 +24,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from hexo_common.joints import LEGS
 
-from .gait_clock import LEFT, RIGHT, PERTURB_HARMONICS, REFERENCE_FROUDE_SPEED, GaitClock, Stride, froude_speed
+from .gait_clock import PERTURB_HARMONICS, REFERENCE_FROUDE_SPEED, GaitClock, Stride, froude_speed
 from .gait_shape import NORMATIVE_HIP, NORMATIVE_KNEE, TWO_PI, loading_bump, smooth_phase_warp
 from .subjects import SubjectProfile
 
@@ -132,7 +133,7 @@ class VirtualWearer:
             pert[4:4 + 2 * h], pert[4 + 2 * h:4 + 4 * h]])]
         return out
 
-    def joint_angles(self, leg: int, t: float) -> tuple[float, float, float, float, Stride, float, float]:
+    def joint_angles(self, leg: str, t: float) -> tuple[float, float, float, float, Stride, float, float]:
         """(hip, knee, hip rate, knee rate, stride, z, z rate) of one leg at time t.
 
         Plain-float arithmetic on purpose: the simulator calls this 1,000 times per simulated
@@ -187,13 +188,13 @@ class VirtualWearer:
         phase, rate = np.empty(2), np.empty(2)
         stance, idx = np.zeros(2, bool), np.zeros(2, int)
         hs, to, dur, sf = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
-        for leg in (LEFT, RIGHT):
+        for k, leg in enumerate(LEGS):
             hip, knee, dhip, dknee, s, z, zdot = self.joint_angles(leg, t)
-            pos[2 * leg], pos[2 * leg + 1] = hip, knee
-            vel[2 * leg], vel[2 * leg + 1] = dhip, dknee
-            phase[leg], rate[leg] = z, zdot
-            stance[leg] = t < s.t_toe_off
-            idx[leg], hs[leg], to[leg], dur[leg], sf[leg] = s.index, s.t_heel_strike, s.t_toe_off, s.duration, s.stance_fraction
+            pos[2 * k], pos[2 * k + 1] = hip, knee
+            vel[2 * k], vel[2 * k + 1] = dhip, dknee
+            phase[k], rate[k] = z, zdot
+            stance[k] = t < s.t_toe_off
+            idx[k], hs[k], to[k], dur[k], sf[k] = s.index, s.t_heel_strike, s.t_toe_off, s.duration, s.stance_fraction
         return WearerState(t=t, position=pos, velocity=vel, phase=phase, phase_rate=rate, in_stance=stance,
                            stride_index=idx, heel_strike_time=hs, toe_off_time=to, stride_duration=dur,
                            stance_fraction=sf, speed=self.profile.speed_at(t), cadence=float(120.0 / dur.mean()))

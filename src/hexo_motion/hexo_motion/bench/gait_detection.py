@@ -1,17 +1,17 @@
 """hexo-gait-validate: heel-strike / toe-off detection and phase tracking measured on REAL data.
 
-Data sets (``../shared/data/gait``, see its README; override with HEXO_GAIT_DATA):
+Data sets (the gait data folder of :func:`~hexo_motion.datasets.gait_data.gait_data_dir`, see its README):
 
 1. IPOL foot IMU (9 subjects, 10 m walk / U-turn / walk back, 100 Hz): the gyroscope detector on
    the foot sagittal rate (sensor y axis, forward swing positive on both feet) against the
    hand-checked [toe-off, heel-strike] pairs. Matching is one-to-one within ``tolerance_s``
    (100 ms). Detection rate = matched / annotated (verifiable annotations only, see
-   :func:`~hexo_motion.core.gait_data.ipol_verifiable_steps`). The U-turn: the annotations
+   :func:`~hexo_motion.datasets.gait_data.ipol_verifiable_steps`). The U-turn: the annotations
    sometimes skip turning steps, so a detection only counts as a false positive inside an
    annotated walking bout: between two consecutive annotated strikes at most 1.5x the trial's
    median annotated stride apart (+- the tolerance). Detections in the turn gap, before the first
    and after the last annotation are not scored. Trials whose time base is broken by packet loss
-   (:func:`~hexo_motion.core.gait_data.ipol_time_base_intact`) are reported separately.
+   (:func:`~hexo_motion.datasets.gait_data.ipol_time_base_intact`) are reported separately.
 2. NONAN GaitPrint (2 adults, 200 Hz): (a) the force detector on a load proxy made from the
    ``contact`` labels (ramped load with a stance double hump, 2 % body-weight noise, fixed seed),
    with a known and with an auto-calibrated weight; (b) the gyroscope detector on the foot pitch
@@ -43,35 +43,22 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import pathlib
 import sys
 import time
 
 import numpy as np
 
-from ..core import gait_data as gd
 from ..core.cycle_segmentation import heel_strikes, toe_offs
 from ..core.event_scoring import match_events
 from ..core.gait_event import GaitEvent
 from ..core.gait_event_detection import detect_force_events, detect_gyro_events
 from ..core.gait_phase import PhaseEstimator
+from ..datasets import gait_data as gd
 
 DEFAULT_TOLERANCE_S = 0.1
 IPOL_GYRO_AXIS = 1          # sensor y = medio-lateral axis of the foot-mounted Xsens
 BOUT_GAP_RATIO = 1.5
-
-
-def default_data_dir() -> pathlib.Path:
-    env = os.environ.get("HEXO_GAIT_DATA")
-    if env:
-        return pathlib.Path(env)
-    here = pathlib.Path(__file__).resolve()
-    for parent in here.parents:   # source tree: <repo>/src/hexo_motion/hexo_motion/bench
-        cand = parent.parent / "shared" / "data" / "gait"
-        if cand.is_dir():
-            return cand
-    return pathlib.Path("/work/shared/data/gait")
 
 
 # ----------------------------------------------------------------------------- scoring helpers
@@ -132,7 +119,7 @@ def summarize(parts: list[dict]) -> dict:
 def evaluate_ipol(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, subjects=None,
                   **detector_params) -> dict:
     """Gyroscope detector vs the IPOL annotations: overall, per subject, intact/broken time base."""
-    data_dir = pathlib.Path(data_dir or default_data_dir())
+    data_dir = pathlib.Path(data_dir or gd.gait_data_dir())
     raw = gd.load_ipol_raw(data_dir / gd.IPOL_RAW_FILE, subjects)
     ann = gd.load_ipol_events(data_dir / gd.IPOL_EVENTS_FILE, subjects)
     groups = {"all": [], "intact_time_base": [], "broken_time_base": []}
@@ -213,7 +200,7 @@ def _nonan_reference(rec: gd.LegRecording) -> tuple[np.ndarray, np.ndarray]:
 def evaluate_nonan(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, seed: int = 0,
                    body_weight: float = 700.0, noise_fraction: float = 0.02) -> dict:
     """Force detector on the contact-derived load proxy; gyro detector on foot/shank pitch rate."""
-    data_dir = pathlib.Path(data_dir or default_data_dir())
+    data_dir = pathlib.Path(data_dir or gd.gait_data_dir())
     recs = gd.load_nonan(data_dir / gd.NONAN_FILE)
     rng = np.random.default_rng(seed)
     out: dict = {}
@@ -251,7 +238,7 @@ def evaluate_nonan(data_dir=None, tolerance_s: float = DEFAULT_TOLERANCE_S, seed
 
 
 # ----------------------------------------------------------------------------- phase tracking
-def _strike_events(times, leg: str = "L") -> list[GaitEvent]:
+def _strike_events(times, leg: str = "left") -> list[GaitEvent]:
     """Ideal accepted strikes at ``times`` (every cycle valid except the first)."""
     out = []
     for i, t in enumerate(times):
@@ -264,7 +251,7 @@ def cycles_to_follow(old_s: float = 1.0, new_s: float = 0.8, n_before: int = 8, 
                      tolerance: float = 0.05, **phase_params) -> int:
     """Cycles completed at the new duration until the estimate is within ``tolerance`` of it."""
     times = np.cumsum(np.r_[0.0, np.full(n_before, old_s), np.full(n_after, new_s)])
-    est = PhaseEstimator("L", **phase_params)
+    est = PhaseEstimator("left", **phase_params)
     for i, e in enumerate(_strike_events(times)):
         est.on_event(e)
         done_new = i - n_before
@@ -280,7 +267,7 @@ def evaluate_phase(data_dir=None) -> dict:
         for name, params in (("median3", {"estimator": "median", "history": 3}),
                              ("ewma0.5", {"estimator": "ewma", "ewma_alpha": 0.5})):
             out[label][name] = cycles_to_follow(a, b, **params)
-    data_dir = pathlib.Path(data_dir or default_data_dir())
+    data_dir = pathlib.Path(data_dir or gd.gait_data_dir())
     path = data_dir / gd.NONAN_FILE
     if path.is_file():
         res = {}
@@ -311,8 +298,8 @@ def real_cadence_step(recs: dict, tolerance: float = 0.05) -> dict:
     """Real strides with a real cadence change: the young subject's left-leg strikes followed by the
     middle-aged subject's (about 1.13 s -> 0.89 s strides), as one walk. Cycles at the new cadence
     until the estimate is within ``tolerance`` of that subject's median stride."""
-    young = [r for k, r in recs.items() if "young" in k[0] and k[2] == "L"]
-    middle = [r for k, r in recs.items() if "middle" in k[0] and k[2] == "L"]
+    young = [r for k, r in recs.items() if "young" in k[0] and k[2] == "left"]
+    middle = [r for k, r in recs.items() if "middle" in k[0] and k[2] == "left"]
     if not young or not middle:
         return {}
     a, b = young[0].heel_strike_s, middle[0].heel_strike_s
@@ -322,7 +309,7 @@ def real_cadence_step(recs: dict, tolerance: float = 0.05) -> dict:
     res = {"from_s": float(np.median(np.diff(a))), "to_s": target}
     for name, params in (("median3", {"estimator": "median", "history": 3}),
                          ("ewma0.5", {"estimator": "ewma", "ewma_alpha": 0.5})):
-        est = PhaseEstimator("L", **params)
+        est = PhaseEstimator("left", **params)
         follow = -1
         for i, e in enumerate(_strike_events(times)):
             est.on_event(e)
@@ -352,7 +339,7 @@ def evaluate_sensitivity(data_dir=None) -> list[dict]:
 # ----------------------------------------------------------------------------- report
 def run(out_dir=None, data_dir=None, sensitivity: bool = False) -> dict:
     """All validation numbers as a dict; writes gait_detection.json into out_dir if given."""
-    data_dir = pathlib.Path(data_dir or default_data_dir())
+    data_dir = pathlib.Path(data_dir or gd.gait_data_dir())
     t0 = time.perf_counter()
     res: dict = {"data_dir": str(data_dir)}
     if (data_dir / gd.IPOL_RAW_FILE).is_file() and (data_dir / gd.IPOL_EVENTS_FILE).is_file():
@@ -432,13 +419,13 @@ def format_text(res: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hexo-gait-validate", description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=None,
-                    help="gait data folder (default: ../shared/data/gait or HEXO_GAIT_DATA)")
+                    help="gait data folder (default: $HEXO_GAIT_DATA, else <repository>/../shared/data/gait)")
     ap.add_argument("--out", default=None, help="write gait_detection.json into this folder")
     ap.add_argument("--json", action="store_true", help="print JSON instead of text")
     ap.add_argument("--sensitivity", action="store_true",
                     help="also rerun IPOL with each detector parameter changed (about 30 s more)")
     args = ap.parse_args(argv)
-    data_dir = pathlib.Path(args.data) if args.data else default_data_dir()
+    data_dir = pathlib.Path(args.data) if args.data else gd.gait_data_dir()
     if not data_dir.is_dir():
         print(f"hexo-gait-validate: gait data folder not found: {data_dir} (use --data or HEXO_GAIT_DATA)",
               file=sys.stderr)

@@ -9,9 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hexo_common.joints import LEGS
+
 HEEL_STRIKE = "heel_strike"
 TOE_OFF = "toe_off"
-LEGS = ("L", "R")
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class GaitEvent:
 
 
 def check_leg(leg: str) -> str:
-    """``leg`` itself when it is one of :data:`LEGS`; ValueError otherwise."""
+    """``leg`` itself when it is one of hexo_common.joints.LEGS ("left", "right"); ValueError otherwise."""
     if leg not in LEGS:
         raise ValueError(f"leg must be one of {LEGS}, got {leg!r}")
     return leg

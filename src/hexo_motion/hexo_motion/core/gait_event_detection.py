@@ -405,7 +405,7 @@ class _NullValidator:
 
 
 # ----------------------------------------------------------------------------- batch
-def detect_force_events(time_s, heel, forefoot=None, leg: str = "L", **params) -> list[GaitEvent]:
+def detect_force_events(time_s, heel, forefoot=None, leg: str = "left", **params) -> list[GaitEvent]:
     """Batch: run a :class:`ForceEventDetector` over arrays (same code as the streaming path)."""
     t = _as_time(time_s)
     h = _as_signal(heel, len(t), "heel")
@@ -417,7 +417,7 @@ def detect_force_events(time_s, heel, forefoot=None, leg: str = "L", **params) -
     return out
 
 
-def detect_gyro_events(time_s, rate, leg: str = "L", **params) -> list[GaitEvent]:
+def detect_gyro_events(time_s, rate, leg: str = "left", **params) -> list[GaitEvent]:
     """Batch: run a :class:`GyroEventDetector` over arrays (same code as the streaming path)."""
     t = _as_time(time_s)
     r = _as_signal(rate, len(t), "rate")

@@ -27,7 +27,7 @@ cycle; the EWMA reacts to every cycle.
 Wiring one leg (what the gait-phase node does per sample)::
 
     tracker = GaitPhaseTracker(LegEventTracker(
-        "L", ForceEventDetector("L", body_weight=750.0), GyroEventDetector("L")))
+        "left", ForceEventDetector("left", body_weight=750.0), GyroEventDetector("left")))
     state, events = tracker.update(t, heel=f_heel, forefoot=f_fore, gyro_rate=w_sagittal)
     # state.phase, state.rate -> the generator; accepted heel strikes in events -> event topic
 """

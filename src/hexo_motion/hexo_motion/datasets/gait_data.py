@@ -1,7 +1,9 @@
-"""Readers for the real gait recordings in ``../shared/data/gait`` (see its README).
+"""Readers for the real gait recordings of the shared data folder (see its README), found by
+:func:`gait_data_dir`.
 
 The files are tidy CSV (one row per sample, key columns subject/trial/side). These loaders turn
-them into small frozen dataclasses, one per subject/trial/side, holding numpy arrays sorted by
+them into small frozen dataclasses, one per subject/trial/side (the side as the leg, "left" or
+"right"), holding numpy arrays sorted by
 time, so that the heel-strike validation, the bag importer and the evaluation all read the data
 the same way. Pure python + numpy (no pandas in the venv); files are parsed once per process
 (cached by path and modification time).
@@ -27,6 +29,7 @@ import pathlib
 from dataclasses import dataclass
 
 import numpy as np
+from hexo_common.joints import LEG_LABEL
 
 NONAN_FILE = "nonan_gaitprint_timeseries.csv"
 GAIT_SIGNATURES_FILE = "gait_signatures_phaseavg.csv"
@@ -37,7 +40,26 @@ IPOL_RAW_FILE = "ipol_imu_foot_raw.csv.gz"
 IPOL_RATE_HZ = 100.0
 NONAN_RATE_HZ = 200.0
 
-Key = tuple  # (subject: str, trial: int, side: str)
+Key = tuple  # (subject: str, trial: int, side: "left" | "right")
+GAIT_DATA_ENV = "HEXO_GAIT_DATA"
+REPO_MARKER = pathlib.Path("tools") / "env.sh"
+
+
+def gait_data_dir() -> pathlib.Path:
+    """The folder of the shared gait data sets (it may not exist: callers report that).
+
+    The one rule: ``$HEXO_GAIT_DATA`` when set, else ``<repository>/../shared/data/gait``, the
+    repository being the nearest folder above this module that holds ``tools/env.sh`` (the source
+    tree, or the workspace's install folder inside it). Raises FileNotFoundError when the variable
+    is unset and the module lives outside a repository (an install elsewhere)."""
+    env = os.environ.get(GAIT_DATA_ENV)
+    if env:
+        return pathlib.Path(env)
+    here = pathlib.Path(__file__).resolve()
+    for folder in here.parents:
+        if (folder / REPO_MARKER).is_file():
+            return folder.parent / "shared" / "data" / "gait"
+    raise FileNotFoundError(f"{here} is not inside the repository: set {GAIT_DATA_ENV} to the gait data folder")
 
 
 # ----------------------------------------------------------------------------- raw CSV parsing
@@ -207,9 +229,19 @@ def _trial_number(text: str, path) -> int:
         raise ValueError(f"{path}: trial {text!r} is not an integer") from None
 
 
+_LEG_OF_SIDE = {label: leg for leg, label in LEG_LABEL.items()}
+
+
 def _side(text: str, path) -> str:
-    if text not in ("L", "R"):
+    """The leg ("left"/"right") of a data set's side column ("L"/"R")."""
+    if text not in _LEG_OF_SIDE:
         raise ValueError(f"{path}: side must be 'L' or 'R', got {text!r}")
+    return _LEG_OF_SIDE[text]
+
+
+def _leg(text: str, path) -> str:
+    if text not in LEG_LABEL:
+        raise ValueError(f"{path}: side must be 'left' or 'right', got {text!r}")
     return text
 
 
@@ -397,15 +429,16 @@ def load_gait_signatures(path, subjects=None) -> dict[Key, PhaseAveragedCycle]:
     return out
 
 
-def load_fda_boys(path, subjects=None, side: str = "R") -> dict[Key, PhaseAveragedCycle]:
-    """``fda_gait_39boys.csv`` (one leg per boy; the source does not say which, ``side`` labels it)."""
+def load_fda_boys(path, subjects=None, side: str = "right") -> dict[Key, PhaseAveragedCycle]:
+    """``fda_gait_39boys.csv`` (one leg per boy; the source does not say which, ``side``, "left" or
+    "right", labels it)."""
     cols = read_table(path)
     names = ("subject", "trial", "speed_m_s", "phase", "hip_flexion_rad", "knee_flexion_rad")
     _require(cols, path, names)
     num = _numerics(cols, path, names[2:])
     out = {}
     for (subj, trial), rows in _groups(cols, path, ("subject", "trial"), "phase"):
-        key = (subj, _trial_number(trial, path), _side(side, path))
+        key = (subj, _trial_number(trial, path), _leg(side, path))
         if not _filtered(key, subjects):
             continue
         out[key] = PhaseAveragedCycle(subj, "children", key[1], key[2],
@@ -471,7 +504,7 @@ def ipol_time_base_intact(raw: dict, events: dict, key: Key) -> bool:
     samples, and no annotation of either foot falls beyond its stream. Trials failing it are
     reported separately by the validation; a trial can pass and still contain a loss."""
     subject, trial_no, side = key
-    other = (subject, trial_no, "R" if side == "L" else "L")
+    other = (subject, trial_no, "right" if side == "left" else "left")
     if other not in raw or key not in raw:
         return False
     if len(raw[key].time_s) != len(raw[other].time_s):

@@ -141,15 +141,16 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
     """Arrays the report needs from a test walk's bag, and its command-path record (demo.control;
     with the run's `key`, references another publisher put on the domain are left out)."""
     from ..bag.reader import BagReader
+    from ..offline.segmentation import read_walk
+    walk = read_walk(bag, LEFT)                          # joint states and recorded heel strikes
     reader = BagReader(bag)
-    (ref_t, ref_q, ref_hold, js_t, js_q, js_e, strikes, updates, first_before, ph_t, ph_rate, ph_z,
-     w_t, w_q) = ([] for _ in range(14))
+    (ref_t, ref_q, ref_hold, updates, first_before, ph_t, ph_rate, ph_z, w_t, w_q) = ([] for _ in range(10))
     raw = {control.STATUS: [], control.REFERENCE: [], control.COMMAND: [], control.DIAGNOSTICS: []}
 
     def sec(stamp):
         return stamp.sec + stamp.nanosec * 1e-9
-    for m in reader.messages(["/hexo/reference", "/hexo/joint_states", "/hexo/gait_events", "/hexo/adaptation",
-                              "/hexo/gait_phase", "/hexo/sim/ground_truth", *control.TOPICS]):
+    for m in reader.messages(["/hexo/reference", "/hexo/adaptation", "/hexo/gait_phase", "/hexo/sim/ground_truth",
+                              *control.TOPICS]):
         msg = reader.deserialize(m)
         if msg is None:
             continue
@@ -160,14 +161,6 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
             ref_t.append(sec(msg.header.stamp))
             ref_q.append([msg.position[names.index(j)] for j in LEFT])
             ref_hold.append(msg.status == msg.HOLD)
-        elif m.topic == "/hexo/joint_states":
-            names = list(msg.name)
-            js_t.append(sec(msg.header.stamp))
-            js_q.append([msg.position[names.index(j)] for j in LEFT])
-            js_e.append([msg.effort[names.index(j)] if len(msg.effort) == len(names) else np.nan for j in LEFT])
-        elif m.topic == "/hexo/gait_events":
-            if msg.leg == "left" and msg.type == msg.HEEL_STRIKE and msg.accepted:
-                strikes.append(sec(msg.event_time))
         elif m.topic == "/hexo/adaptation":
             updates.append(msg.update_time)
             if msg.leg == "left" and not first_before:
@@ -181,15 +174,17 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
             w_t.append(sec(msg.header.stamp))
             w_q.append([msg.wearer_position[names.index(j)] for j in LEFT])
     series = {k: np.asarray(v, float) for k, v in dict(ref_t=ref_t, ref_q=ref_q, ref_hold=ref_hold,
-                                                          js_t=js_t, js_q=js_q, js_e=js_e,
-                                                          strikes=strikes, updates=updates,
+                                                          js_t=walk.joint_time, js_q=walk.positions,
+                                                          js_e=walk.efforts,
+                                                          strikes=[t for t, _v, _r in walk.recorded_strikes["left"]],
+                                                          updates=updates,
                                                           first_before=first_before,
                                                           phase_t=ph_t, phase_rate=ph_rate, phase=ph_z,
                                                           wearer_t=w_t, wearer_q=w_q).items()}
     for k, width in (("ref_q", 2), ("js_q", 2), ("js_e", 2), ("wearer_q", 2), ("first_before", 2)):
         series[k] = series[k].reshape(-1, width)
     record = control.record_from_messages(raw[control.STATUS], raw[control.REFERENCE], raw[control.COMMAND],
-                                          raw[control.DIAGNOSTICS], js_t[-1] if js_t else np.inf,
+                                          raw[control.DIAGNOSTICS], walk.joint_time[-1],
                                           reader.topics(), key)
     if key is not None and record.foreign_references:     # the generator's stream only
         keep = control.signed_with(key)

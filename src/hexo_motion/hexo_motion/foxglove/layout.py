@@ -25,8 +25,9 @@ import json
 import pathlib
 import sys
 
+from hexo_common.joints import LEGS
+
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
-LEGS = ("left", "right")
 BAND_SIGMAS = 2.0
 BAND_TOPIC = "/foxglove_script/hexo_reference_band"
 COLORS = {"measured": "#1f77b4", "reference": "#d62728", "band": "#ff9896", "sent": "#2ca02c"}

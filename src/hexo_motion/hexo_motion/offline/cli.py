@@ -14,6 +14,8 @@ import os
 import pathlib
 import sys
 
+from hexo_common.joints import LEGS
+
 from .importer import DEFAULT_CACHE
 
 EXIT_INPUT_ERROR = 2
@@ -170,8 +172,9 @@ def loso_main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="hexo-eval loso", description="Leave-one-subject-out on the real gait "
                                      "data: learn from the others, adapt on the held-out subject, for every subject.")
     parser.add_argument("--out", required=True, help="folder for loso.md and loso.json (and grid.md)")
-    parser.add_argument("--data", default=os.environ.get("HEXO_GAIT_DATA", "../shared/data/gait"),
-                        help="folder of the real gait CSV files (default $HEXO_GAIT_DATA or ../shared/data/gait)")
+    parser.add_argument("--data", default=None,
+                        help="folder of the real gait CSV files (default $HEXO_GAIT_DATA, else "
+                             "<repository>/../shared/data/gait)")
     parser.add_argument("--bags", default=os.environ.get("HEXO_BAG_CACHE", DEFAULT_CACHE),
                         help="bag cache folder (imported on demand)")
     parser.add_argument("--grid", action="store_true", help="also measure a grid of iterations_per_cycle x "
@@ -189,10 +192,12 @@ def loso_main(argv=None) -> int:
 
         out = pathlib.Path(a.out)
         out.mkdir(parents=True, exist_ok=True)
-        walks = loso.load_walks(a.data, a.bags, stderr_progress("read"))
+        from ..datasets.gait_data import gait_data_dir
+
+        walks = loso.load_walks(a.data or gait_data_dir(), a.bags, stderr_progress("read"))
         result = loso.run_loso(walks, _config(a), a.seed, True, stderr_progress("fold"))
-        text = loso.format_loso(result, "L") + "\n\n" + loso.format_loso(result, "R", details=False)
-        goal = {leg: loso.goal_summary(result, leg) for leg in ("L", "R")}
+        text = loso.format_loso(result, "left") + "\n\n" + loso.format_loso(result, "right", details=False)
+        goal = {leg: loso.goal_summary(result, leg) for leg in LEGS}
         text += "\n\nGoal (converged by the 3rd cycle, after <= paper's worst 0.065/0.089): " + json.dumps(goal)
         (out / "loso.md").write_text(text + "\n")          # written before the (long) grid
         (out / "loso.json").write_text(to_json(result) + "\n")

@@ -6,7 +6,7 @@ One bag per walk (subject x trial), written with :class:`~hexo_motion.bag.Rosbag
                           flexion positive) at the source rate; velocity/effort left empty (not
                           measured in these data sets)
   /hexo/shoe_forces       hexo_msgs/ShoeForces    heel/forefoot force (N) of both feet, derived from
-                          the contact or heel-strike labels with the model of :func:`shoe_forces`
+                          the contact or heel-strike labels with the model of :func:`.shoe_model.shoe_forces`
   /hexo/foot_imu/left     sensor_msgs/Imu         foot IMU where the source has one (see below)
   /hexo/foot_imu/right
 
@@ -49,22 +49,21 @@ import shutil
 from dataclasses import dataclass, field
 
 import numpy as np
+from hexo_common.joints import LEGS
 
-from ..core import gait_data
+from ..datasets import gait_data
+from .shoe_model import shoe_forces
 
 JOINT_NAMES = ("left_hip", "left_knee", "right_hip", "right_knee")
-LEGS = ("L", "R")
-LEG_NAME = {"L": "left", "R": "right"}
 TOPIC_JOINTS = "/hexo/joint_states"
 TOPIC_SHOES = "/hexo/shoe_forces"
 TOPIC_EVENTS = "/hexo/gait_events"
-TOPIC_FOOT_IMU = {"L": "/hexo/foot_imu/left", "R": "/hexo/foot_imu/right"}
+TOPIC_FOOT_IMU = {leg: f"/hexo/foot_imu/{leg}" for leg in LEGS}
 IMPORTER_VERSION = "2"
 DEFAULT_CACHE = ".cache/bags"
 
 GRAVITY = 9.81
 STANCE_FRACTION = 0.60          # of the stride, phase-averaged sources
-FIRST_CONTACT_LOAD = 0.01      # fraction of body weight on the first contact sample
 SHOE_RATE_HZ = 100.0            # shoe-force rate where the source has no own rate
 REFERENCE_SPEED = 1.3           # m/s   cadence model reference point: a typical adult walks
 REFERENCE_STRIDE = 1.08         # s     1.3 m/s at ~111 steps/min (stride 1.08 s)
@@ -90,60 +89,6 @@ def stride_time_from_speed(speed_m_s: float) -> float:
     if not math.isfinite(v) or v <= 0:
         raise ValueError(f"walking speed must be a positive number of m/s, got {speed_m_s!r}")
     return REFERENCE_STRIDE * (v / REFERENCE_SPEED) ** (-STRIDE_SPEED_EXPONENT)
-
-
-def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def shoe_forces(t, stance: dict, body_weight_n: float, ramp_fraction: float = 0.1) -> np.ndarray:
-    """Heel and forefoot normal forces (N) of both feet, (len(t), 4): [lh, lf, rh, rf].
-
-    Per foot, within each stance [heel strike, toe-off): weight w(t) ramps linearly 0 -> 1 over
-    the first ``ramp_fraction`` of the stance (loading response) and 1 -> 0 over the last (pre-
-    swing); the body weight is shared as share = w / max(1, w_L + w_R), so in double support the
-    load moves from the trailing to the leading foot and never exceeds the body weight. The
-    centre of pressure rolls from heel to forefoot: heel part 1 - smoothstep((tau - 0.1) / 0.5)
-    over the stance fraction tau (heel only in the first 10 %, forefoot only after 60 %). A
-    stance that started before the recording is loaded from its first sample. The onset of load
-    is at the heel strike, so a threshold detector finds the strike within ~0.05 ramp lengths;
-    the first contact sample carries FIRST_CONTACT_LOAD (1 %) of the weight, so a foot's load is
-    > 0 exactly on its contact samples (the labels survive the conversion)."""
-    t = np.asarray(t, dtype=float)
-    w = {}
-    heel_part = {}
-    for leg in LEGS:
-        iv = np.asarray(stance.get(leg, np.zeros((0, 2))), dtype=float).reshape(-1, 2)
-        wl = np.zeros(t.shape)
-        hp = np.ones(t.shape)
-        finite = iv[np.isfinite(iv).all(axis=1)]
-        typical = float(np.median(finite[:, 1] - finite[:, 0])) if len(finite) else 0.6
-        for hs, to in iv:
-            if not np.isfinite(to):
-                to = t[-1] + typical if t.size else typical
-            open_start = not np.isfinite(hs)
-            hs_eff = to - typical if open_start else hs
-            dur = max(to - hs_eff, 1e-6)
-            r = ramp_fraction * dur
-            a = np.searchsorted(t, hs_eff if not open_start else -np.inf, side="left")
-            b = np.searchsorted(t, to, side="left")
-            if b <= a:
-                continue
-            ts = t[a:b]
-            up = np.ones(ts.shape) if open_start else np.clip((ts - hs_eff) / r, FIRST_CONTACT_LOAD, 1.0)
-            down = np.clip((to - ts) / r, 0.0, 1.0)
-            wl[a:b] = np.maximum(wl[a:b], up * down)
-            tau = (ts - hs_eff) / dur
-            hp[a:b] = 1.0 - _smoothstep((tau - 0.1) / 0.5)
-        w[leg], heel_part[leg] = wl, hp
-    total = np.maximum(1.0, w["L"] + w["R"])
-    out = np.empty(t.shape + (4,))
-    for k, leg in enumerate(LEGS):
-        load = body_weight_n * w[leg] / total
-        out[:, 2 * k] = load * heel_part[leg]
-        out[:, 2 * k + 1] = load * (1.0 - heel_part[leg])
-    return out
 
 
 def contralateral_offset(left: np.ndarray, right: np.ndarray) -> float:
@@ -186,7 +131,7 @@ class Walk:
     body_mass_kg: float
     time_s: np.ndarray | None                  # joint sample times (S,)
     positions: np.ndarray | None               # (S, 4) in JOINT_NAMES order
-    stance: dict                               # leg -> (n, 2) [heel strike, toe-off] s
+    stance: dict                               # leg ("left"/"right") -> (n, 2) [heel strike, toe-off] s
     shoe_time_s: np.ndarray
     foot_imu: dict = field(default_factory=dict)
     stride_time_s: float = math.nan
@@ -252,13 +197,13 @@ def walks_from_nonan(path, subjects=None) -> list[Walk]:
         by_walk.setdefault((subj, trial), {})[side] = rec
     walks = []
     for (subj, trial), recs in by_walk.items():
-        if set(recs) != {"L", "R"}:
+        if set(recs) != set(LEGS):
             raise GaitImportError(f"{path}: {subj} trial {trial} has only leg(s) {sorted(recs)}")
-        tl, tr = recs["L"].time_s, recs["R"].time_s
+        tl, tr = recs["left"].time_s, recs["right"].time_s
         if tl.shape != tr.shape or np.max(np.abs(tl - tr)) > 1e-9:
             raise GaitImportError(f"{path}: {subj} trial {trial}: left and right legs have different sample times")
-        pos = np.column_stack([recs["L"].hip_flexion_rad, recs["L"].knee_flexion_rad,
-                               recs["R"].hip_flexion_rad, recs["R"].knee_flexion_rad])
+        pos = np.column_stack([recs["left"].hip_flexion_rad, recs["left"].knee_flexion_rad,
+                               recs["right"].hip_flexion_rad, recs["right"].knee_flexion_rad])
         stance = {leg: _stance_from_contact(tl, recs[leg].contact) for leg in LEGS}
         imu = {}
         for leg in LEGS:
@@ -270,7 +215,7 @@ def walks_from_nonan(path, subjects=None) -> list[Walk]:
                                         np.zeros_like(pitch)])
                 imu[leg] = FootImu(tl, gyr, None, quat)
         walks.append(Walk(f"nonan_{_safe(subj)}_t{trial}", "nonan", subj, "adult", trial,
-                          recs["L"].speed_m_s, ADULT_MASS, tl, pos, stance, tl, imu,
+                          recs["left"].speed_m_s, ADULT_MASS, tl, pos, stance, tl, imu,
                           notes="foot IMU derived from foot_pitch_rad"))
     return walks
 
@@ -283,12 +228,12 @@ def _phase_walk(source, subj, group, trial, speed, phase, left, right, stride, c
     times = ((c + phase[None, :]) * stride).reshape(-1)
     pos = np.column_stack([np.tile(left, (cycles, 1)), np.tile(right, (cycles, 1))])
     end = cycles * stride
-    stance = {"L": np.column_stack([np.arange(cycles), np.arange(cycles) + STANCE_FRACTION]) * stride}
+    stance = {"left": np.column_stack([np.arange(cycles), np.arange(cycles) + STANCE_FRACTION]) * stride}
     rk = np.arange(-1, cycles)
     r_iv = np.column_stack([rk + offset, rk + offset + STANCE_FRACTION]) * stride
     r_iv = r_iv[(r_iv[:, 1] > 0) & (r_iv[:, 0] < end)]
     r_iv[r_iv[:, 0] < 0, 0] = -np.inf            # in stance when the walk starts
-    stance["R"] = r_iv
+    stance["right"] = r_iv
     shoe_t = np.arange(0.0, end, 1.0 / SHOE_RATE_HZ)
     return Walk(f"{source}_{_safe(subj)}_t{trial}", source, subj, group, trial, speed, mass, times, pos,
                 stance, shoe_t, {}, stride, True, mirrored,
@@ -302,9 +247,9 @@ def walks_from_gait_signatures(path, subjects=None, cycles: int = 21) -> list[Wa
         pairs.setdefault((subj, trial), {})[side] = cyc
     walks = []
     for (subj, trial), legs in pairs.items():
-        if set(legs) != {"L", "R"}:
+        if set(legs) != set(LEGS):
             raise GaitImportError(f"{path}: {subj} trial {trial} has only leg(s) {sorted(legs)}")
-        L, R = legs["L"], legs["R"]
+        L, R = legs["left"], legs["right"]
         if not np.allclose(L.phase, R.phase):
             raise GaitImportError(f"{path}: {subj} trial {trial}: left and right phases differ")
         left = np.column_stack([L.hip_flexion_rad, L.knee_flexion_rad])
@@ -316,7 +261,7 @@ def walks_from_gait_signatures(path, subjects=None, cycles: int = 21) -> list[Wa
 
 
 def walks_from_fda(path, subjects=None, cycles: int = 21) -> list[Walk]:
-    data = gait_data.load_fda_boys(path, subjects, side="L")
+    data = gait_data.load_fda_boys(path, subjects, side="left")
     walks = []
     for (subj, trial, _side), cyc in data.items():
         left = np.column_stack([cyc.hip_flexion_rad, cyc.knee_flexion_rad])
@@ -324,7 +269,7 @@ def walks_from_fda(path, subjects=None, cycles: int = 21) -> list[Walk]:
         right = np.column_stack([np.interp((cyc.phase - 0.5) % 1.0, cyc.phase, left[:, j], period=1.0)
                                  for j in range(2)])
         walks.append(_phase_walk("fda", subj, "children", trial, math.nan, cyc.phase, left, right,
-                                 CHILD_STRIDE, cycles, CHILD_MASS, "R", 0.5))
+                                 CHILD_STRIDE, cycles, CHILD_MASS, "right", 0.5))
     return walks
 
 
@@ -443,7 +388,7 @@ def write_walk(walk: Walk, bag_dir, source_file, start_time: float = 0.0) -> pat
         def foot(i, imu=imu, i_ns=i_ns, leg=leg):
             m = Imu()
             _stamp(m.header.stamp, int(i_ns[i]))
-            m.header.frame_id = f"{LEG_NAME[leg]}_foot_imu"
+            m.header.frame_id = f"{leg}_foot_imu"
             m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = (float(x) for x in imu.gyr[i])
             if imu.acc is None:
                 m.linear_acceleration_covariance[0] = -1.0

@@ -21,12 +21,13 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+from hexo_common.joints import LEGS, leg_of
 
 from ..core.dmp import RhythmicDMP
 from ..core.online_adapter import AdapterConfig
 from ..core.promp import ProMP, diagonal_shrinkage_intensity, fit_weights
-from .importer import JOINT_NAMES, LEGS
-from .segmentation import detect_cycles, leg_cycles, leg_of, pair_cycles, read_walk
+from .importer import JOINT_NAMES
+from .segmentation import detect_cycles, leg_cycles, pair_cycles, read_walk
 
 DMP_NUM_BASIS = 20
 DMP_MIN_VARIANCE = 1e-6
@@ -107,12 +108,12 @@ def demos_from_walk(walk, joint_names=JOINT_NAMES, config: AdapterConfig | None 
     cols = {leg: [k for k, j in enumerate(joint_names) if leg_of(j) == leg] for leg in legs}
     demos = []
     if len(legs) == 2:
-        pairs, unpaired = pair_cycles(cycles["L"], cycles["R"])
+        pairs, unpaired = pair_cycles(cycles["left"], cycles["right"])
         rejected += [Rejection(walk.name, c.span.leg, c.span.index, c.span.t_start, why) for c, why in unpaired]
         for lc, rc in pairs:
             d = np.empty((config.num_steps, len(joint_names)))
-            d[:, cols["L"]] = lc.resampled
-            d[:, cols["R"]] = rc.resampled
+            d[:, cols["left"]] = lc.resampled
+            d[:, cols["right"]] = rc.resampled
             demos.append(d)
     else:
         for c in cycles[legs[0]]:

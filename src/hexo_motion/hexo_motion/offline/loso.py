@@ -24,11 +24,12 @@ import pathlib
 from dataclasses import replace
 
 import numpy as np
+from hexo_common.joints import LEG_LABEL, LEGS, leg_of
 
-from ..core import gait_data
+from ..datasets import gait_data
 from ..core.online_adapter import AdapterConfig
 from . import evaluate as ev
-from .importer import JOINT_NAMES, LEG_NAME, import_files
+from .importer import JOINT_NAMES, import_files
 from .learn import demos_from_walk, learn_from_demos
 from .segmentation import read_walk
 
@@ -53,7 +54,7 @@ def group_of(custom: dict) -> str:
 
 def _training_distance_p90(model, train_demos, leg: str) -> float:
     """90th percentile over training cycles of the pooled hip/knee RMS distance to the model mean."""
-    idx = [k for k, j in enumerate(model.joint_names) if j.startswith(LEG_NAME[leg])]
+    idx = [k for k, j in enumerate(model.joint_names) if leg_of(j) == leg]
     d = np.concatenate([s.demos for s in train_demos], axis=0)[:, :, idx]
     mean = model.mean_trajectory(np.arange(d.shape[1]) / d.shape[1])[:, idx]
     return float(np.percentile(np.sqrt(np.mean((d - mean[None]) ** 2, axis=(1, 2))), 90))
@@ -72,7 +73,7 @@ def load_walks(data_dir, cache_dir, progress=None) -> list:
     files = [data_dir / f for f in (gait_data.NONAN_FILE, gait_data.GAIT_SIGNATURES_FILE, gait_data.FDA_BOYS_FILE)]
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
-        raise FileNotFoundError(f"real gait data not found: {', '.join(missing)} (see ../shared/data/gait/README.md)")
+        raise FileNotFoundError(f"real gait data not found: {', '.join(missing)} (see the README.md of the gait data folder)")
     bags = import_files(files, cache_dir, cache=True)
     walks = []
     for i, b in enumerate(bags):
@@ -144,7 +145,7 @@ def run_loso(walks: list, config: AdapterConfig | None = None, seed: int = 0, ba
             comp[g] = comp.get(g, 0) + 1
         speeds = [s for k in range(len(walks)) if k not in members
                   for s in [_speed(walks[k].custom_data)] if math.isfinite(s)]
-        p90 = {leg: _training_distance_p90(model, train, leg) for leg in ("L", "R")}
+        p90 = {leg: _training_distance_p90(model, train, leg) for leg in LEGS}
         total = len(train_units)
         results = []
         for k in members:
@@ -156,19 +157,19 @@ def run_loso(walks: list, config: AdapterConfig | None = None, seed: int = 0, ba
                 why.append(f"{g}: {comp.get(g, 0)} of {total} training units")
             if math.isfinite(s) and speeds and not (min(speeds) <= s <= max(speeds)):
                 why.append(f"speed {s:.2f} m/s outside training {min(speeds):.2f}-{max(speeds):.2f}")
-            for leg in ("L", "R"):
+            for leg in LEGS:
                 rows = res["legs"].get(leg, {}).get("cycles", [])
                 if rows:
                     first = float(np.sqrt(np.mean(np.square(rows[0]["promp"]["before"]))))
                     if first > p90[leg]:
-                        why.append(f"{leg} first cycle {first:.3f} rad from the mean > training p90 {p90[leg]:.3f}")
+                        why.append(f"{LEG_LABEL[leg]} first cycle {first:.3f} rad from the mean > training p90 {p90[leg]:.3f}")
             res.update({"unit": unit, "group": g, "speed_m_s": s, "unlike_training": why})
             results.append(res)
         out_walks += results
         out_units[unit] = {"group": group_of(walks[members[0]].custom_data), "walks": len(members),
                            "training_units": total, "training_composition": comp,
                            "unlike_training": _unit_unlike(results),
-                           "legs": {leg: unit_summary(results, leg) for leg in ("L", "R")}}
+                           "legs": {leg: unit_summary(results, leg) for leg in LEGS}}
         if progress:
             progress(n + 1, len(units), unit)
     return {"units": out_units, "walks": out_walks,
@@ -179,9 +180,9 @@ def run_loso(walks: list, config: AdapterConfig | None = None, seed: int = 0, ba
             "definitions": ev.DEFINITIONS}
 
 
-def format_loso(result: dict, leg: str = "L", details: bool = True) -> str:
+def format_loso(result: dict, leg: str = "left", details: bool = True) -> str:
     cfg = result["config"]
-    lines = [f"Leave-one-subject-out, {leg} leg (the paper shows the left leg), "
+    lines = [f"Leave-one-subject-out, {LEG_LABEL[leg]} leg (the paper shows the left leg), "
              f"AdapterConfig(iterations_per_cycle={cfg['iterations_per_cycle']}, "
              f"exploration_scale={cfg['exploration_scale']}, target_memory={cfg.get('target_memory')}), "
              f"K={cfg['num_rollouts']}, E={cfg['num_steps']}, "
@@ -190,7 +191,7 @@ def format_loso(result: dict, leg: str = "L", details: bool = True) -> str:
              + " unlike the training set |",
              "|" + "---|" * (ev.TABLE_HEADER.count("|"))]
     for unit, u in result["units"].items():
-        row = ev.table_row(unit, leg, u["legs"][leg], count=u["walks"])
+        row = ev.table_row(unit, LEG_LABEL[leg], u["legs"][leg], count=u["walks"])
         lines.append(row + f" {'; '.join(u['unlike_training']) or 'no'} |")
     lines += ["", PAPER_TABLE3, "", "Definitions:"] + [f"- {k}: {v}" for k, v in result["definitions"].items()]
     lines.append("- unit row: median over the unit's walks (convergence '-' when most walks never converge)")
@@ -199,11 +200,11 @@ def format_loso(result: dict, leg: str = "L", details: bool = True) -> str:
         for r in result["walks"]:
             if leg in r["legs"]:
                 label = r["bag"] + (f" ({r['speed_m_s']:.2f} m/s)" if math.isfinite(r["speed_m_s"]) else "")
-                lines.append(ev.table_row(label, leg, r["legs"][leg]))
+                lines.append(ev.table_row(label, LEG_LABEL[leg], r["legs"][leg]))
     return "\n".join(lines)
 
 
-def goal_summary(result: dict, leg: str = "L") -> dict:
+def goal_summary(result: dict, leg: str = "left") -> dict:
     """How many units meet the issue's goal: converged by the 3rd cycle, after <= paper's worst."""
     met_conv = met_rmse = n = 0
     afters, convs = {"hip": [], "knee": []}, []
@@ -231,8 +232,8 @@ def run_grid(walks: list, iterations=(1, 3, 10), scales=(1.0, 4.0), seed: int = 
     for n, (i, s) in enumerate(combos):
         cfg = replace(AdapterConfig(), iterations_per_cycle=i, exploration_scale=s)
         res = run_loso(walks, cfg, seed, baseline=False)
-        rows.append({"iterations_per_cycle": i, "exploration_scale": s, **goal_summary(res, "L"),
-                     "right": goal_summary(res, "R")})
+        rows.append({"iterations_per_cycle": i, "exploration_scale": s, **goal_summary(res, "left"),
+                     "right": goal_summary(res, "right")})
         if progress:
             progress(n + 1, len(combos), f"iterations {i}, scale {s}")
     return rows

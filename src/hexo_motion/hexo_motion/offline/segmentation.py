@@ -26,38 +26,33 @@ import pathlib
 from dataclasses import dataclass, field
 
 import numpy as np
+from hexo_common.joints import LEGS, leg_of
 
 from ..core.cycles import phase_from_times, resample_cycle
 from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.online_adapter import AdapterConfig, CycleRejected, validate_cycle
-from .importer import JOINT_NAMES, LEG_NAME, LEGS, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_SHOES, read_custom_data
-
-LEG_OF_NAME = {v: k for k, v in LEG_NAME.items()}
+from .importer import JOINT_NAMES, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_SHOES, read_custom_data
 
 
 class WalkReadError(ValueError):
     """A bag that holds no usable walk (no joint states, missing joints, ...)."""
 
 
-def leg_of(joint: str) -> str:
-    """'L'/'R' of a joint name starting with 'left'/'right' (the graph's naming)."""
-    for name, leg in LEG_OF_NAME.items():
-        if joint.startswith(name):
-            return leg
-    raise ValueError(f"cannot tell the leg of joint {joint!r} (names must start with 'left' or 'right')")
-
-
 @dataclass
 class BagWalk:
-    """The parts of a bag the offline tools use, in seconds (header stamps)."""
+    """The parts of a bag the offline tools and the demo's report use, in seconds (header stamps).
+
+    ``efforts`` (S, J): the joint states' effort (N m) in joint_names order, NaN for a message
+    without one effort per name."""
 
     path: pathlib.Path
     joint_names: tuple
     joint_time: np.ndarray                 # (S,)
     positions: np.ndarray                  # (S, J) in joint_names order
-    shoe: dict                             # leg -> (times (F,), heel (F,), forefoot (F,))
+    shoe: dict                             # leg ("left"/"right") -> (times (F,), heel (F,), forefoot (F,))
     recorded_strikes: dict                 # leg -> list of (time, cycle_valid, reason)
     custom_data: dict = field(default_factory=dict)
+    efforts: np.ndarray | None = None      # (S, J) N m
 
     @property
     def name(self) -> str:
@@ -77,13 +72,17 @@ def _sec(stamp) -> float:
 
 
 def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
-    """Read joint states, shoe forces and recorded gait events of a bag (BagReadError when damaged)."""
+    """Read joint states, shoe forces and recorded gait events of a bag (BagReadError when damaged).
+
+    Joint states are kept in arrival order, dropping a stamp not after the newest one kept (what
+    the live adapter drops); WalkReadError when the bag has no joint states or lacks one of
+    ``joint_names``."""
     from ..bag import BagReader
 
     path = pathlib.Path(path)
     reader = BagReader(path)
     wanted = [TOPIC_JOINTS, TOPIC_SHOES, TOPIC_EVENTS]
-    jt, jq = [], []
+    jt, jq, je = [], [], []
     shoe_rows = []
     strikes = {leg: [] for leg in LEGS}
     order = None
@@ -104,22 +103,25 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
                 raise WalkReadError(f"{path}: a joint state has {len(pos)} positions for {len(names_seen)} names")
             jt.append(_sec(msg.header.stamp))
             jq.append([pos[i] for i in order])
+            eff = msg.effort
+            je.append([eff[i] for i in order] if len(eff) == len(names_seen) else [math.nan] * len(order))
         elif bm.topic == TOPIC_SHOES:
             shoe_rows.append((_sec(msg.left_stamp) or _sec(msg.header.stamp), msg.left_heel, msg.left_forefoot,
                               _sec(msg.right_stamp) or _sec(msg.header.stamp), msg.right_heel, msg.right_forefoot))
         elif bm.topic == TOPIC_EVENTS:
-            leg = LEG_OF_NAME.get(msg.leg, msg.leg if msg.leg in LEGS else None)
+            leg = msg.leg if msg.leg in LEGS else None
             if leg and msg.type == 0 and msg.accepted:
                 strikes[leg].append((_sec(msg.event_time), bool(getattr(msg, "cycle_valid", True)), msg.reason))
     if not jt:
         raise WalkReadError(f"{path}: no joint states on {TOPIC_JOINTS} (nothing to learn from or evaluate)")
     t = np.asarray(jt)
     q = np.asarray(jq, dtype=float)
+    e = np.asarray(je, dtype=float)
     if np.any(np.diff(t) <= 0):
         # Drop what the live adapter drops: a stamp not after the newest one kept so far (repeated
         # or out of order), in arrival order.
         keep = t > np.concatenate([[-np.inf], np.maximum.accumulate(t)[:-1]])
-        t, q = t[keep], q[keep]
+        t, q, e = t[keep], q[keep], e[keep]
     shoe = {}
     if shoe_rows:
         rows = np.asarray(shoe_rows, dtype=float)
@@ -127,7 +129,7 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
             ts, heel, fore = rows[:, 3 * k], rows[:, 3 * k + 1], rows[:, 3 * k + 2]
             new = np.concatenate([[True], np.diff(ts) > 0])  # a foot whose stamp did not advance
             shoe[leg] = (ts[new], heel[new], fore[new])
-    return BagWalk(path, tuple(joint_names), t, q, shoe, strikes, read_custom_data(path) or {})
+    return BagWalk(path, tuple(joint_names), t, q, shoe, strikes, read_custom_data(path) or {}, efforts=e)
 
 
 @dataclass

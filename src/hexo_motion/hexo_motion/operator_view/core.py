@@ -143,9 +143,8 @@ class ViewCore:
         names = [str(j) for j in joint_names]
         if not names or len(set(names)) != len(names):
             raise ValueError(f"joint names must be unique and non-empty, got {names}")
-        no_leg = [j for j in names if leg_of(j) is None]
-        if no_leg:
-            raise ValueError(f"joints {no_leg}: cannot tell their leg (names must start with 'left' or 'right')")
+        for j in names:
+            leg_of(j)                          # ValueError for a joint without a leg prefix
         if int(bins) != bins or not 10 <= bins <= 2000:
             raise ValueError(f"bins must be an integer in [10, 2000], got {bins!r}")
         if not (_finite(strip_seconds) and strip_seconds > 0 and _finite(strip_rate) and strip_rate > 0):
