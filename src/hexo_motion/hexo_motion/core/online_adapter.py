@@ -1,67 +1,29 @@
 """Online adaptation of one leg's ProMP weights with PI^BB, one update per gait cycle (paper Fig. 1).
 
 At each heel strike of a leg the cycle that just ended (the wearer's MEASURED joint angles,
-heel strike to heel strike) becomes the desired trajectory q^d of one PI^BB update:
+heel strike to heel strike) drives `iterations_per_cycle` PI^BB iterations against the update's
+target (an average of recent cycles, `target_memory`; 0 = the last cycle, the paper):
 
     candidates  w_k = w + eps_k,  eps_k ~ N(0, Sigma),  k = 1..K          (Algorithm 1, line 2)
     rollouts    q_k(z_t) = Phi(z_t)^T w_k  on E uniform phase steps        (line 3)
-    cost        S_k = sum_t sum_j (q_kj(z_t) - q^d_j(z_t))^2                (Eq. 13, summed, Eq. 12
+    cost        S_k = sum_t sum_j (q_kj(z_t) - target_j(z_t))^2            (Eq. 13, summed, Eq. 12
                                                                             without control cost)
     update      w <- w + sum_k P_k eps_k                                   (Eq. 15-16)
 
-The reported trajectory cost is R = sqrt(mean_t r_t) per joint (Eq. 14) of the weights before and
-after the update on that cycle.
+    target_c = (1 - m) q^d_c + m target_(c-1),   m = `target_memory` in [0, 1)
 
-Decisions (the paper is silent):
+Sigma starts as the leg's block of the offline ProMP covariance times `exploration_scale`, then
+follows the PIBBConfig's exploration rule. The reported trajectory cost is R = sqrt(mean_t r_t)
+per joint (Eq. 14, rad) of the weights before and after the update, against the MEASURED cycle
+(what the wearer did), not the target. `converged` is set once (R_before - R_after) / R_before
+stayed below `converged_improvement` for `converged_patience` consecutive updates.
 
-* Exploration Sigma starts as the leg's block of the offline ProMP covariance, scaled by
-  `exploration_scale`. Why: that covariance is exactly how much gait varies between the training
-  wearers, so it explores the directions in which a new wearer is likely to differ, with the right
-  relative size for hip and knee; an isotropic Sigma would waste rollouts on shapes no human makes.
-  Reward-weighted covariance adaptation ("adapt") then focuses it; the floor keeps it alive.
-* `iterations_per_cycle` PI^BB iterations (each K rollouts + one mean/covariance update) are run
-  on each measured cycle, with the exploration covariance scaled by `exploration_scale`. The
-  paper runs one iteration; we default to 20 with scale 4. Why: the rollouts are scored against
-  the RECORDED cycle, not executed, so more iterations cost only computation (~0.2 ms each here),
-  while one eliteness-weighted step of K = 50 samples in a 20-dim weight space moves only a
-  fraction of the exploration radius. Measured, R_before of the left leg per cycle (rad):
+Bad cycles are refused (CycleRejected, with the reason) and change nothing: NaN/inf samples, gaps
+between samples longer than `max_gap` (s), fewer than `min_samples`, or a duration outside
+[min_cycle, max_cycle] (s). A state file that cannot be trusted raises AdapterStateError.
 
-  simulator's new wearers (model from train_1..3, median of 5 seeds, scale 1):
-      iterations   new_short_light: cycle 1, 2, 3, 4 -> last 5     new_speed_changes: 1, 2, 3 -> last 5
-      1            0.097 0.093 0.083 0.083 -> 0.035                0.030 0.029 0.029 -> 0.038
-      5            0.097 0.063 0.041 0.038 -> 0.023                0.030 0.022 0.021 -> 0.033
-      10           0.097 0.042 0.027 0.028 -> 0.019                0.030 0.019 0.020 -> 0.034
-      20           0.097 0.030 0.021 0.023 -> 0.018                0.030 0.017 0.019 -> 0.027
-  (exploration_scale 0.25-10 changed these by < 10 %; new_older_unstable's R, 0.06-0.15, is its
-  own irregular steps and no setting lowers it);
-
-  real gait, leave-one-subject-out over 10 held-out units (NONAN adults, gait-signature able-bodied
-  and stroke subjects, FDA boys; `hexo-eval loso --grid`), units converged by the 3rd cycle
-  (left/right leg, of 10):  1x1 0/0,  5x1 1/0,  10x1 3/1,  10x4 1/2,  20x1 8/6,  20x4 10/10,
-  50x4 10/10. Every setting reached the paper's after-adaptation RMSE; 20 x 4 is the cheapest
-  that converges by the 3rd cycle everywhere. `iterations_per_cycle: 1` is the paper's setting.
-* `target_memory` m = 0.5: the desired trajectory of an update is not the last cycle alone but
-  an average over recent cycles, target_c = (1 - m) q^d_c + m target_(c-1) (the paper: m = 0, the
-  last cycle). Why: a person's steps differ by their own variability, and fitting each single
-  step chases it: the next step differs again. For independent step-to-step scatter the average
-  has (1 - m) / (1 + m) = 1/3 of its variance; a real change of gait still reaches the target
-  within 2-3 cycles (weight 0.875 after three). Measured, m = 0 -> 0.5:
-  real NONAN walks (`hexo-eval loso`, left leg), after-adaptation R hip/knee, young 0.021/0.030
-  -> 0.020/0.025, middle-aged 0.024/0.028 -> 0.019/0.020; mean R over cycles 2.. -15 %; the
-  convergence cycle unchanged (2nd), all 10 units still converge by the 3rd cycle; the
-  phase-averaged units (one cycle repeated) do not change. The simulator's new wearers (the
-  demo's recorded walks replayed through hexo-eval's code, both legs, 3 seeds, mean of hip and
-  knee R over cycles 2..): short_light 0.025 -> 0.021, older_unstable 0.100 -> 0.095,
-  speed_changes 0.031 -> 0.028 (the model alone: 0.100, 0.100, 0.042). m = 0.3 lies in between;
-  m = 0.7 is slightly better late but worse early (older_unstable cycles 2-4: 0.158 vs 0.123).
-  R_before and R_after are still reported against the measured cycle (Eq. 14: what the wearer
-  did); the optimizer's cost is against the target.
-* Converged: the update's relative improvement (R_before - R_after) / R_before was below
-  `converged_improvement` for `converged_patience` consecutive updates (the weights already fit the
-  wearer's new cycles about as well as one update can make them).
-
-Bad cycles are refused with a reason and change nothing: NaN/inf samples, gaps between samples
-longer than `max_gap`, too few samples, or a duration outside [min_cycle, max_cycle].
+Why (docs/decisions.md): "PI^BB: exploration and its floor", "PI^BB: iterations per heel strike",
+"PI^BB: target memory (the target of an update)", "PI^BB: when an update has converged".
 """
 from __future__ import annotations
 

@@ -10,41 +10,21 @@ and modelled as ONE Gaussian w ~ N(mean_w, cov_w) with a FULL (J*N x J*N) covari
 correlations between joints (a wearer who flexes the hip more also flexes the knee more) are kept.
 
 Learning (Eq. 8-9): every demonstration cycle gets its own ridge-regression weights, their sample
-mean and covariance are the MLE parameters. Two decisions the paper leaves open:
+mean and covariance are the MLE parameters, with the covariance made positive definite
+(:meth:`ProMP.fit`)::
 
-* Positive definiteness. With M demonstrations the sample covariance S has rank <= M - 1, so it
-  is singular whenever M <= J*N (e.g. 10 cycles of 4 joints x 10 basis = 40 weights). We shrink it
-  toward its own diagonal and add a small floor::
+    cov_w = (1 - s) * S + s * diag(S) + min_variance * I
 
-      cov_w = (1 - s) * S + s * diag(S) + min_variance * I
+``s = cov_shrinkage`` in [0, 1] or "auto" (default: the Schaefer-Strimmer intensity, see
+:func:`diagonal_shrinkage_intensity`), ``min_variance`` in rad^2 (default 1e-6). A Cholesky
+factorisation is the positive-definiteness check; it is computed once per model and cached, so
+Mahalanobis distances, log-likelihoods and sampling are triangular products. Sigma_y (Eq. 7) is a
+diagonal of per-joint POSITION variances (rad^2): the pooled squared residuals of the
+demonstrations' own ridge fits over their degrees of freedom (sum_m T_m - M*N, at least 1),
+floored at ``min_variance``; velocities get no observation noise term.
+Why: docs/decisions.md, "ProMP covariance: shrinkage toward the diagonal, a variance floor".
 
-  Shrinking toward the diagonal damps the correlations estimated from few cycles while keeping
-  every weight's own variance (the variance band an engineer looks at). ``s = cov_shrinkage``
-  defaults to "auto": the closed-form optimal intensity of Schaefer & Strimmer (2005, target "D",
-  a Ledoit-Wolf estimate) s = sum_{i!=j} Var(S_ij) / sum_{i!=j} S_ij^2, clipped to [0, 1], so few
-  or noisy cycles get more shrinkage without a tuned constant. Held-out trajectory log-likelihood
-  (real cycles, N = 10, 2 joints, mean over test cycles and 5 random draws where the split is
-  random; "auto" picked the s in brackets) against fixed s:
-
-      data (train -> test)          s=0     0.05    0.1     0.2     0.5     1.0    auto
-      FDA boys 30 -> 9              60.7    61.5    61.8    61.8    60.8    56.2    61.2 [0.39]
-      FDA boys 5 -> 34 (5 draws)   -34.8    24.8    38.2    48.6    56.9    57.8    58.0 [~0.6]
-      FDA boys 10 -> 29 (5 draws)   36.3    52.0    56.5    60.1    62.7    61.9    62.8 [~0.5]
-      NONAN 8 -> 32 cycles (5 dr.) 230.6   285.6   287.3   287.2   284.9   275.1   286.9 [~0.06]
-
-  The floor ``min_variance`` (default 1e-6 rad^2, i.e. 1 mrad standard deviation) keeps the
-  matrix positive definite even when a weight does not vary at all (M = 1, or a joint held
-  still). Both are parameters of :meth:`ProMP.fit`. A Cholesky factorisation is the
-  positive-definiteness check; it is computed once per model and cached, so Mahalanobis
-  distances, log-likelihoods and sampling are triangular products without per-call factorisation.
-
-* Observation noise Sigma_y (Eq. 7). Demonstrations record positions only, so Sigma_y is a
-  diagonal of per-joint POSITION variances: the pooled squared residuals of every demonstration's
-  own ridge fit, divided by the residual degrees of freedom (sum_m T_m - M*N, at least 1), floored
-  at ``min_variance``. It is what the basis cannot represent plus sensor noise. Velocity variances
-  get no observation noise term (nothing was measured to estimate one).
-
-Width default: h = 25 / N^2 (0.25 for N = 10), measured on real gait, see :func:`default_width`.
+Width default: h = 25 / N^2 (0.25 for N = 10), see :func:`default_width`.
 
 All angles are radians; velocities are dq/dz * dz/dt, so they take a phase rate (1 / stride time in
 1/s for a uniformly advancing phase).
@@ -59,25 +39,10 @@ import numpy as np
 from .basis import VonMisesBasis
 
 def default_width(num_basis: int) -> float:
-    """Von Mises width h = 25 / N^2 (paper convention exp(cos(2 pi (z - c)) / h)).
+    """Von Mises width h = 25 / N^2 (paper convention exp(cos(2 pi (z - c)) / h)) for N basis.
 
-    Why: a von Mises bump has an angular standard deviation of about sqrt(h) rad, the centres are
-    2 pi / N apart, so h = 25 / N^2 makes every bump's spread ~0.8 of the spacing whatever N is.
-    Measured per-cycle fit RMSE (ridge 0.01, hip + knee) on the real cycles in ../shared/data/gait
-    (198 NONAN cycles at 200 Hz / 84 phase-averaged gait-signature cycles) and on Eq. 17 (150 steps):
-
-        N = 10:  h = 0.05: 33.4 / 25.9 mrad, Eq.17 0.161  (the paper's h taken literally)
-                 h = 0.10: 14.7 / 10.1 mrad, Eq.17 0.045
-                 h = 0.20: 10.5 /  6.2 mrad, Eq.17 0.0045
-                 h = 0.25: 10.3 /  6.1 mrad, Eq.17 0.0027  <- 25 / N^2, the default
-                 h = 0.30: 10.3 /  6.4 mrad, Eq.17 0.0029
-                 h = 0.50: 12.7 / 11.2 mrad, Eq.17 0.0074
-                 h = 1.00: 27.6 / 29.4 mrad, Eq.17 0.055
-        h = 25 / N^2 for N = 8, 12, 15, 20: 14.4/11.4, 5.4/3.1, 3.3/2.0, 1.9/1.7 mrad,
-        within 10 % of the best width of each N on both data sets (best of h in 0.05 ... 1.0).
-
-    Too narrow bumps make the normalised basis a staircase, too wide ones an ill-conditioned
-    regression that the ridge then flattens.
+    Raises ValueError unless `num_basis` is a positive integer.
+    Why: docs/decisions.md, "ProMP basis width: h = 25/N^2".
     """
     return 25.0 / _check_num_basis(num_basis) ** 2
 
@@ -160,10 +125,6 @@ class TrajectoryDistribution:
     @property
     def position_std(self) -> np.ndarray:
         return np.sqrt(self.position_var)
-
-    @property
-    def velocity_std(self) -> np.ndarray:
-        return np.sqrt(self.velocity_var)
 
 
 class ProMP:

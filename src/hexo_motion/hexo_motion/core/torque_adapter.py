@@ -1,40 +1,23 @@
 """PI^BB for the truly black-box case: the cost is the interaction torque the wearer feels.
 
-In tracking mode (core.online_adapter) the K rollouts are scored against a recorded cycle, which
-only works because the "desired" trajectory (the wearer's own) is measured. When it is not, the
-only signal is what the joint torque sensors report while the exoskeleton EXECUTES a reference:
-stiffness x (reference - wearer) in zero-force mode. Then every rollout costs one real gait cycle:
+Every rollout is one EXECUTED gait cycle (zero-force mode; the torque sensors report stiffness x
+(reference - wearer)):
 
     cycle c:     execute  w_c = mean + eps_c,  eps_c ~ N(0, Sigma)         (one perturbed rollout)
     heel strike: S_c = mean_t sum_j tau_j(t)^2 of the cycle just walked   (Nm^2)
     every `update_every` cycles: PI^BB update of the mean from the last `reuse` rollouts,
                  perturbations re-expressed around the current mean: eps_k = w_k - mean.
 
-Reusing the earlier rollouts (Stulp & Sigaud's "reuse" of evaluated samples) makes each update use
-more than `update_every` costs without walking more cycles; the eliteness weighting is scale free,
-so the rollouts of slightly different means can share one update. The first cycle executes the
-unperturbed mean so its cost is the baseline.
+The first cycle executes the unperturbed mean (its cost is the baseline). Credit (`credit`):
 
-Credit assignment (`credit`), a decision the paper does not face (its costs are computed, not
-walked):
-
-* "total": one scalar S_c per rollout, one set of probabilities for all weights (plain PI^BB).
-* "per_basis" (default): the torque sensors measure each joint at every instant, and the
-  reference of joint j at phase z depends on weight w_ji in proportion to the basis activation
-  phi_i(z). So each weight is judged by the torque of ITS joint where ITS basis is active:
+* "total": one scalar S_c per rollout, one set of eliteness probabilities for all weights.
+* "per_basis" (default): each weight is judged by the torque of ITS joint where ITS basis is active,
 
       S_c,ji = sum_t a_i(z_t) tau_j(t)^2,   a_i(z_t) = phi_i(z_t) / sum_t phi_i(z_t)
       w_ji  <- w_ji + sum_k P_k,ji eps_k,ji,   P_k,ji = eliteness of S_k,ji over the rollouts
 
-  This is PI^2's time-local weighting (cost-to-go per step, projected through the basis
-  activations) applied to the measured per-joint torque; it turns one 20-dimensional search
-  into 20 nearly independent one-dimensional ones judged by local evidence. Measured on a
-  synthetic wearer (stiffness 60/45 Nm/rad, +-4 % stride amplitude, 1 % phase jitter, 0.15 Nm
-  sensor noise, start 0.8 x the wearer + offset; 40 walked cycles, an update every 4 reusing 12,
-  20 seeds, median RMS torque of the resulting mean, hip/knee Nm):
-      exploration sd 0.02 rad:  total 3.50/7.91 -> 3.56/7.55    per_basis -> 2.05/7.12
-      exploration sd 0.03 rad:  total           -> 3.52/7.14    per_basis -> 1.21/6.36
-      exploration sd 0.05 rad:  total           -> 3.43/6.24    per_basis -> 0.75/4.27
+Why (and the measurement against "total"): docs/decisions.md, "Black-box mode: interaction
+torque, reuse, per-basis credit".
 """
 from __future__ import annotations
 
