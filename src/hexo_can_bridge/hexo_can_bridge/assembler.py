@@ -7,11 +7,9 @@ the set. A slot that updates twice before the set completes is overwritten by th
 (counted in `overwrites`), which absorbs the clock drift between independent drive nodes: the
 output rate is that of the slowest slot and no value in a message is older than about one cycle.
 
-Why not "publish on a trigger frame with staleness limits": a trigger rule publishes a joint whose
-frames stopped with its last value until the limit expires, i.e. a stale value becomes a published
-value. Under the complete-set rule a dead or invalid slot stops the output altogether; the health
-monitor reports which frame went stale, and the consumers' own timeouts (generator hold,
-safe-stop watchdog) take over. Invalid frames never reach `update` (the codec rejects them first).
+A dead or invalid slot stops the output altogether (why not a trigger frame with staleness limits:
+docs/decisions.md, "Joint states from a complete set of frames"). Invalid frames never reach
+`update` (the codec rejects them first).
 """
 from __future__ import annotations
 

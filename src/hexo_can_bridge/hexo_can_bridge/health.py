@@ -4,10 +4,9 @@ Everything bad the bridge sees (unknown IDs, wrong DLC, out-of-range values, CRC
 frames, bus-off, kernel drops, reopen attempts, counter gaps) is counted here, logged through a
 throttled logger, and turned into ROS-free `DiagStatus` records that the node converts to
 diagnostic_msgs/DiagnosticArray. A frame is stale when no valid frame of it has been received for
-more than max(`stale_timeout`, 2.5 x its DBC cycle time): 50 ms by default, i.e. 25 cycles of a
-500 Hz joint frame or 5 of a 100 Hz force frame, but 250 ms for the 10 Hz status frame, which a
-flat 50 ms would call stale between every two frames. Only frames the DBC marks "Cyclic" are
-expected, event frames (faults, safe-stop) are not.
+more than max(`stale_timeout`, 2.5 x its DBC cycle time) (s; why: docs/decisions.md, "Stale
+frames: max(stale_timeout, 2.5 cycles)"). Only frames the DBC marks "Cyclic" are expected, event
+frames (faults, safe-stop) are not.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ them). A limit is never looked up by a joint's position in a list: a model learn
 in another order, or a mapping that lists them differently, gets each joint's own limits.
 
     joint_limits:
-      left_hip:  {position_min: -0.5, position_max: 1.2, velocity_max: 6.0, acceleration_max: 250.0}
+      left_hip:  {position_min: -0.5, position_max: 1.2, velocity_max: 6.0, acceleration_max: 200.0}
       ...
 
 Units: rad, rad/s, rad/s^2 (flexion positive, knee 0 = straight).

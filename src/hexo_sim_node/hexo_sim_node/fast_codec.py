@@ -7,7 +7,7 @@ never fail here. `SensorEncoder` therefore calls the same cantools Message objec
 Protocol with strict=False and applies the same two protocol conventions the Protocol applies,
 through the Protocol's own pieces: the mapping's counter signal (+1 mod 256 per frame) and
 `Protocol.checksum` for frames with a CRC. There is no second table of IDs, scales or ranges:
-everything comes from `protocol.spec(name)`. test/sim/test_fast_codec.py proves the bytes are
+everything comes from `protocol.spec(name)`. test/sim/test_sim_core.py (test_fast_encoder_is_byte_identical_to_the_shared_codec) proves the bytes are
 identical to `Protocol.encode` for every frame the simulator sends.
 
 Frames whose signals are all byte-aligned little-endian 8/16/32-bit integers (all joint, IMU,

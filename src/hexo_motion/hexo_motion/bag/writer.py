@@ -1,7 +1,7 @@
 """Rosbag2McapWriter: a rosbag2 bag folder of MCAP files, written the way rosbag2 Jazzy does.
 
 What is matched (checked against a bag written by rosbag2_storage_mcap 0.26 / libmcap 1.3.1 and
-against the rosbag2 sources, see test/bag/test_writer_format.py):
+against the rosbag2 sources, see test/bag/test_bag_format.py):
 
 - MCAP header profile ``ros2``; schemas ``ros2msg`` (the dependency closure of ``schema.py``),
   named ``pkg/msg/Type``; channels ``cdr`` with metadata ``offered_qos_profiles`` (yaml-cpp text,

@@ -21,19 +21,8 @@ Data sets (the gait data folder of :func:`~hexo_motion.datasets.gait_data.gait_d
    rate is within 5 % of the new cadence, median vs EWMA; (b) on NONAN, the cycle-duration
    prediction error of the phase estimator and the phase reached at each true strike.
 
-Measured (this machine's copy of the data, defaults, 100 ms matching):
-
-* IPOL heel strike: MAE 14.3 ms over 1770 verifiable annotations of all 104 trial-sides (median
-  8.7 ms, bias -6 ms), 86 % detected; 13.0 ms / 91 % / 30 FP on the 40 trial-sides with an intact
-  time base. Per subject MAE 9.4 .. 20.4 ms. Toe-off MAE 11.3 ms. Misses are mostly U-turn and
-  first/last steps (small swing), and the broken time bases. Changing any one detector parameter
-  (``--sensitivity``) moves the MAE by < 1 ms (except no smoothing at all: 18.6 ms).
-* NONAN: force on the contact-derived load 1.4 ms (known or auto-calibrated weight), foot pitch
-  rate 3.7 ms, shank pitch rate 26 ms (late: the shank is a poorer strike sensor), 100 % detected.
-  Strike-rule ablation (foot): zero crossing alone 30 ms early, landing peak alone 28 ms late
-  (IPOL: 33 / 27 ms) against 3.7 ms (IPOL 14.3 ms) for their midpoint.
-* Phase rate: a cadence step is followed within 2 cycles (median of 3), 3 cycles (EWMA 0.5),
-  also on real strides (1.13 s -> 0.89 s); stride prediction error 1.0 % mean, 2.6 % p95.
+The figures (and what they decided): docs/decisions.md, "Heel strike from the gyroscope: the
+midpoint rule" and "Phase rate: the median of the last 3 cycles".
 
 ``run(out_dir=None) -> dict`` returns all numbers (and writes ``gait_detection.json`` into
 ``out_dir`` when given); ``main()`` prints the report.

@@ -18,9 +18,8 @@ with parameters theta and exploration eps is
 
 with R the (positive definite) control-cost matrix and g_t the basis vector at step t. That is what
 we implement: control_cost() returns sum_t c_t for every rollout, and rollout_cost() adds it to the
-tracking term with a weight (default 0, i.e. OFF: the paper's simulations are scored by the
-tracking error R alone, and a penalty on |theta| pulls the ProMP weights toward zero, which is
-not a sensible prior for joint angles). The closed form used (M_t never materialised, exact for
+tracking term with a weight (default 0, i.e. OFF; why: docs/decisions.md, "Control cost: Eq. 11-12
+read as PI^2's"). The closed form used (M_t never materialised, exact for
 any SPD R):
 
     (theta + M eps)^T R (theta + M eps)

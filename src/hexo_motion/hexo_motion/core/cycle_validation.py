@@ -76,10 +76,6 @@ class StrikeValidator:
         single odd cycle (gait initiation after a short stop) cannot make normal ones look wrong."""
         return self.median_cycle if len(self._valid) >= self.ratio_min_cycles else math.nan
 
-    @property
-    def recent_cycles(self) -> tuple[float, ...]:
-        return tuple(self._valid)
-
     def reset(self) -> None:
         self.last_strike = None
         self._valid.clear()

@@ -15,9 +15,8 @@ least-squares problem per kernel against the target forcing term
 
 Demonstration derivatives are periodic central differences (one cycle, heel strike to heel strike,
 so sample E wraps to sample 0). Integration over one cycle starts from the demonstration's
-y(0), z(0) = tau dy(0) and uses semi-implicit Euler with `substeps` steps per sample (default 20;
-measured on Eq. 17 with N = 20: 10 -> 50 substeps changes the RMSE by 1e-3, against an LWR error of
-0.08, so the integrator is not what limits the DMP).
+y(0), z(0) = tau dy(0) and uses semi-implicit Euler with `substeps` steps per sample (default 20; why:
+docs/decisions.md, "DMP baseline: kernel width and integrator").
 
 The integrated trajectory is affine in the weights (the ODE is linear in f, f is linear in w), so
 `linear_response` integrates once for the N unit weight vectors and returns (A, b) with
@@ -25,11 +24,8 @@ y = A w + b. Rolling out K candidate weight vectors is then one matmul, exactly 
 integrations (tested); this is what PI^2 rollouts use, so the ProMP/DMP timing comparison measures
 the optimisers and not a Python ODE loop.
 
-Kernel width h: Ijspeert et al. leave it to the user. Default h = 2.5 N: the kernel's standard
-deviation (about 1/sqrt(h) rad) then shrinks like 1/sqrt(N), slower than the spacing 2 pi / N, so
-neighbours overlap more as N grows - smooth forcing terms, but LWR's kernel averaging blurs fine
-detail at large N. `hexo-bench paper` reports the best width per N next to the default (for the
-paper's Eq. 17 it is far narrower at large N).
+Kernel width h: default 2.5 N (Ijspeert et al. leave it to the user; why: docs/decisions.md,
+"DMP baseline: kernel width and integrator"; `hexo-bench paper` reports the best width per N).
 """
 from __future__ import annotations
 

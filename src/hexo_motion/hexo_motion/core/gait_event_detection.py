@@ -14,15 +14,10 @@ code; every strike is judged by a :class:`~.cycle_validation.StrikeValidator`:
   node and the offline segmentation share; :func:`detect_force_events` and
   :func:`detect_gyro_events` run a detector over arrays.
 
-Heel-strike timing from the gyroscope, measured on the two real data sets (see
-``hexo_motion.bench.gait_detection``): after the swing peak the sagittal rate crosses zero (the
-foot stops rotating forward, about 30 ms before contact in both the IPOL foot-IMU and the NONAN
-data) and then reaches a negative peak (the foot slapping down, 20-40 ms after contact). The heel
-strike is estimated as the midpoint between that zero crossing and that negative peak: it needs
-no latency constant (it scales with how fast the foot moves) and it was the best of the
-candidate features on both data sets (zero crossing, negative peak, steepest descent, midpoint).
-Toe-off, symmetrically, is the midpoint between the push-off negative rate peak before the swing
-lobe and the rate's rise through zero that follows it.
+Gyroscope timing: heel strike = midpoint between the sagittal rate's zero crossing after the
+swing peak and the negative landing peak that follows; toe-off = midpoint between the push-off
+negative peak and the rate's rise through zero after it. Why, and the measured accuracy:
+docs/decisions.md, "Heel strike from the gyroscope: the midpoint rule" (`hexo-gait-validate`).
 """
 from __future__ import annotations
 

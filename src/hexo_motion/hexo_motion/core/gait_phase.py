@@ -5,7 +5,7 @@ duration estimated from recent valid cycles (median of the last ``history`` cycl
 The phase rate dz/dt = 1 / T is what the paper's temporal modulation (Eq. 3) needs: the reference
 velocity is dPhi/dz * dz/dt, so the ProMP follows a change of walking speed.
 
-Rules, and why:
+Rules (why: docs/decisions.md, "Phase rate: the median of the last 3 cycles"):
 
 * Re-anchored at each ACCEPTED heel strike (``GaitEvent.accepted``): the event time is the
   estimated strike instant, not the detection instant, so the phase right after detection is
@@ -18,11 +18,9 @@ Rules, and why:
   pause never corrupts the rate.
 * Stale after ``stale_after_s`` without a strike (walking stopped): ``valid`` becomes False.
 
-Speed-change tracking: with the median of the last 3 cycles, T equals the new cycle duration
-after 2 cycles at the new speed (a step change in cadence is followed within N = 2 cycles); with
-an EWMA of weight a the residual error after n cycles is (1 - a)^n of the step (a = 0.5: 25 %
-after 2 cycles, 12.5 % after 3). The median is the default because it also ignores a single odd
-cycle; the EWMA reacts to every cycle.
+Speed-change tracking: with the median of the last ``history`` cycles, T equals a new cycle
+duration after (history + 1) // 2 cycles at the new speed; with an EWMA of weight a the residual
+error after n cycles is (1 - a)^n of the step.
 
 Wiring one leg (what the gait-phase node does per sample)::
 

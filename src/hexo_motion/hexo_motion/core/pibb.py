@@ -11,12 +11,11 @@ covariance Sigma:
                   Sigma <- exploration rule (below)
 
 Cost -> probability, two choices:
-  * "softmax"   the paper's Eq. 15, P_k ∝ exp(-S_k / gamma) with a FIXED temperature gamma. It depends
-                on the cost scale (radians squared here), so gamma has to be tuned per task.
-  * "eliteness" Stulp's scale-free form, P_k ∝ exp(-h (S_k - min S) / (max S - min S)), default h = 10.
-                Invariant to affine rescaling of the costs, which is why it is the default: the real
-                wearer's cost scale is unknown in advance. When all costs are equal the weights are
-                uniform (no information, so no preference).
+  * "softmax"   the paper's Eq. 15, P_k ∝ exp(-S_k / gamma) with a FIXED temperature gamma (in the
+                costs' units).
+  * "eliteness" Stulp's scale-free form, P_k ∝ exp(-h (S_k - min S) / (max S - min S)), default h = 10
+                (the default rule; why: docs/decisions.md, "PI^BB: cost to probability"). When all
+                costs are equal the weights are uniform.
 
 Exploration (Sigma) rules:
   * "fixed"     Sigma unchanged.
@@ -31,12 +30,9 @@ Exploration (Sigma) rules:
 
                 Sigma_hat is positive SEMI-definite (rank <= K), so by induction every eigenvalue of
                 Sigma stays >= floor = `covariance_floor` whenever the initial Sigma satisfies it
-                (checked at construction) - an exact floor for the cost of D additions, no
-                eigendecomposition per update (which would cost ~10x the whole rest of the update).
-                When the costs flatten, Sigma tends to floor*I rather than to zero: on an exoskeleton
-                the wearer keeps changing, so exploration must never die completely. The floor is a
-                variance in the parameter units (rad^2 for ProMP weights); set it to the smallest
-                exploration worth keeping.
+                (checked at construction). When the costs flatten, Sigma tends to floor*I. The floor
+                is a variance in the parameter units (rad^2 for ProMP weights). Why this rule and
+                the floor: docs/decisions.md, "PI^BB: exploration and its floor".
 
 Speed: the Cholesky factor of Sigma is cached (recomputed only when Sigma changes; under "decay" it
 is just scaled by d), perturbations are one standard-normal draw into a preallocated (K, D) buffer

@@ -23,10 +23,8 @@ phase is stale, invalid, or stamped in the future brakes to a stop where it is c
 holds (status HOLD); when the phase returns, the reference converges back from the commanded
 position under the same limits (the blend makes that smooth, the envelope makes it bounded).
 Adopted weights are pulled into the trust region (Mahalanobis distance from
-the learned mean <= trust_radius * sqrt(D), D = the leg's weight count: a draw from the learned
-distribution itself lies at about sqrt(D), the simulator's wearers unlike the training set at
-2-3 sqrt(D), runaway or adversarial weights at hundreds; a fixed radius like 3 would forbid
-adapting to anyone new in a 20-dimensional weight space); stale or invalid phase input
+the learned mean <= trust_radius * sqrt(D), D = the leg's weight count; why: docs/decisions.md,
+"Trust region of adapted weights" and "When new weights take effect"); stale or invalid phase input
 holds (status HOLD); a sample the envelope had to change is status LIMITED. Every intervention is
 counted in `counters`.
 """

@@ -3,9 +3,8 @@ themselves is hexo_common.envelope, with the joint limits of hexo_common.joint_l
 
 * TrustRegion: adapted ProMP weights may move at most `max_distance` (Mahalanobis, in units of the
   offline-learned weight distribution) from the learned mean. Further out, they are pulled back
-  radially onto the boundary. Why radial: it keeps the direction of the adaptation (the shape
-  change PI^BB found) and only limits its size, and it is a closed form (one solve with the cached
-  Cholesky factor).
+  radially onto the boundary (one solve with the cached Cholesky factor).
+  Why: docs/decisions.md, "Trust region of adapted weights".
 """
 from __future__ import annotations
 

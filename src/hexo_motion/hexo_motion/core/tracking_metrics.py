@@ -77,10 +77,8 @@ def per_cycle_rmse(ref_t, ref_q, meas_t, meas_q, strikes) -> np.ndarray:
 def series_summary(r) -> dict:
     """before / after / convergence cycle / improvement of one joint's R series (DEFINITIONS).
 
-    Why the band is not a plain percentage: every step of a person differs, so R keeps
-    fluctuating after convergence; a purely relative band called a real NONAN walk converged at
-    cycle 32 that visibly converged at cycle 3. The band therefore also admits 0.01 rad and three
-    robust standard deviations of the walk's own late R."""
+    Why the band has a floor and a scatter term: docs/decisions.md, "Before, after, convergence:
+    a band with a floor"."""
     r = np.asarray(r, dtype=float)
     r = r[~np.isnan(r)]
     n = r.size
