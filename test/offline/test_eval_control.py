@@ -39,7 +39,7 @@ def test_in_a_run_under_control_cycles_not_walked_under_control_are_refused(tmp_
     bag = cb.write(cb.Stage(held=[(3.2, 3.4)]), tmp_path / "held_run")
     res = evaluate_bag(promp_io.load(model_path), bag, baseline=False, limits=cb.limits())
     assert "refused" not in res and res["control"]["held"] == 100
-    left = res["legs"]["L"]
+    left = res["legs"]["left"]
     reasons = {r["cycle"]: r["reason"] for r in left["rejected"]}
     # left cycles [k-1, k) are numbered from the first strike at 0 s: cycle 1 began before the
     # reset at 0.5 s, cycle 4 [3, 4) holds references

@@ -77,7 +77,6 @@ MAX_TOL = 10e-3             # rad
 AFTER_TOL = 5e-3            # rad
 MIN_SYNCED = 8              # cycles per leg compared one to one
 WARMUP = 1.5                # s of recorded shoe forces the offline strike detector calibrates on
-LEG = {"left": "L", "right": "R"}
 
 
 def _sec(stamp):
@@ -125,9 +124,9 @@ def live_walk(tmp_path_factory):
     strikes = {}
     for m, msg in BagReader(bag).typed_messages(["/hexo/adaptation", "/hexo/gait_events"]):
         if m.topic == "/hexo/adaptation":
-            reports.setdefault(LEG[msg.leg], []).append(msg)
+            reports.setdefault(msg.leg, []).append(msg)
         elif msg.type == msg.HEEL_STRIKE and msg.accepted:
-            strikes.setdefault(LEG[msg.leg], {})[int(msg.cycle_index)] = _sec(msg.event_time)
+            strikes.setdefault(msg.leg, {})[int(msg.cycle_index)] = _sec(msg.event_time)
     model = promp_io.load(model)
     t0 = time.monotonic()
     force = evaluate_bag(model, bag, NODE_CONFIG, seed=SEED, baseline=False)
@@ -200,7 +199,7 @@ def _differences(pairs):
                      for rep, row in pairs])
 
 
-@pytest.mark.parametrize("leg", ["L", "R"])
+@pytest.mark.parametrize("leg", ["left", "right"])
 def test_the_same_cycles_are_adapted(live_walk, leg):
     reports = live_walk["reports"].get(leg, [])
     rows = live_walk["eval"]["legs"][leg]["cycles"]
@@ -213,7 +212,7 @@ def test_the_same_cycles_are_adapted(live_walk, leg):
     assert len(rows) >= len(reports)                  # the evaluation refuses no cycle the node adapted
 
 
-@pytest.mark.parametrize("leg", ["L", "R"])
+@pytest.mark.parametrize("leg", ["left", "right"])
 def test_per_cycle_r_before_matches_the_live_reports(live_walk, leg):
     pairs, _ = _in_step(live_walk, leg)
     diff = _differences(pairs)
@@ -252,7 +251,7 @@ def _force(live_walk):
     return force
 
 
-@pytest.mark.parametrize("leg", ["L", "R"])
+@pytest.mark.parametrize("leg", ["left", "right"])
 def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
     """hexo-eval's own heel strikes (from the recorded shoe forces) are the gait-phase node's:
     every live strike that closed an adapted cycle is a cycle end of the evaluation (1 ms), as a
@@ -282,7 +281,7 @@ def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
     uncontrolled = [r for r in legs["rejected"] if "not walked under control" in r["reason"]]
     # The live adapter's first cycle can open with a strike the offline detector does not find:
     # until the first stance peaks of the recorded forces calibrate its load threshold (auto-
-    # calibrated body weight, core/gait_events.py), within the first WARMUP s
+    # calibrated body weight, core/gait_event_detection.py), within the first WARMUP s
     # (seen once: a first cycle of 235 samples opening 0.4 s into the walk).
     reps = live_walk["reports"][leg]
     first_open = live_walk["strikes"][leg].get(int(reps[0].cycle_index) - 1, math.nan)
@@ -290,7 +289,7 @@ def test_force_segmentation_finds_the_live_heel_strikes(live_walk, leg):
     assert len(rows) + lost.sum() + len(gaps) + len(uncontrolled) + warmup >= len(live_ends), legs["rejected"]
 
 
-@pytest.mark.parametrize("leg", ["L", "R"])
+@pytest.mark.parametrize("leg", ["left", "right"])
 def test_summary_before_and_after_match(live_walk, leg):
     """Table-3 numbers of the plain hexo-eval run (force segmentation) vs the same definitions
     applied to the live reports. Its first cycle may start one strike earlier than the live

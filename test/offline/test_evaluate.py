@@ -1,4 +1,4 @@
-"""hexo-eval: definitions by hand, node-identical adaptation, expected improvement on a synthetic subject."""
+"""hexo-eval: definitions by hand, the adapter replayed independently, expected improvement on a synthetic subject."""
 import json
 
 import numpy as np
@@ -8,9 +8,10 @@ pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make b
 
 from offline_walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
-from hexo_motion.core.gait_events import detect_force_events, heel_strikes  # noqa: E402
+from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402
+from hexo_motion.core.gait_event_detection import detect_force_events  # noqa: E402
 from hexo_motion.core.online_adapter import AdapterConfig, LegAdapter  # noqa: E402
-from hexo_motion.offline import importer  # noqa: E402
+from hexo_motion.offline import importer, shoe_model  # noqa: E402
 from hexo_motion.offline.cli import eval_main  # noqa: E402
 from hexo_motion.offline.evaluate import evaluate_bag, format_report, series_summary  # noqa: E402
 from hexo_motion.offline.learn import learn_from_bags  # noqa: E402
@@ -58,7 +59,7 @@ def test_synthetic_subject_adapts_with_the_expected_improvement(trained):
     model, _, _, bag = trained
     # three similar training subjects give a narrow covariance: explore 4x wider, 5 iterations
     res = evaluate_bag(model, bag, AdapterConfig(iterations_per_cycle=5, exploration_scale=4.0))
-    for leg in ("L", "R"):
+    for leg in ("left", "right"):
         s = res["legs"][leg]["summary"]
         for joint in ("hip", "knee"):
             p = s["promp"][joint]
@@ -73,19 +74,20 @@ def test_synthetic_subject_adapts_with_the_expected_improvement(trained):
     assert "after ProMP-PIBB" in text and "convergence" in text
 
 
-def test_evaluation_runs_exactly_the_node_adapter_on_the_detected_cycles(trained):
+def test_evaluation_replays_the_adapter_on_the_detected_cycles(trained):
+    """An independent replay (strikes detected on the force arrays, one LegAdapter per leg built
+    by hand from the model's blocks and the seed streams) gives hexo-eval's per-cycle R."""
     model, _, held, bag = trained
     cfg = AdapterConfig()
     res = evaluate_bag(model, bag, cfg, seed=7, baseline=False)
-    # independent replay: strikes from the core on the force arrays, adapter built like the node
-    forces = importer.shoe_forces(held.shoe_time_s, held.stance, held.body_mass_kg * importer.GRAVITY)
+    forces = shoe_model.shoe_forces(held.shoe_time_s, held.stance, held.body_mass_kg * importer.GRAVITY)
     seeds = np.random.SeedSequence(7).spawn(2)
     n = model.num_basis
-    for k, (leg, name) in enumerate((("L", "left"), ("R", "right"))):
+    for k, leg in enumerate(("left", "right")):
         hs = heel_strikes(detect_force_events(held.shoe_time_s, forces[:, 2 * k], forces[:, 2 * k + 1], leg))
         hs = hs[hs > held.shoe_time_s[0]]
         flat = np.concatenate([np.arange(j * n, (j + 1) * n) for j in (2 * k, 2 * k + 1)])
-        adapter = LegAdapter(name, list(model.joint_names[2 * k:2 * k + 2]), model.basis, model.mean_w[flat],
+        adapter = LegAdapter(leg, list(model.joint_names[2 * k:2 * k + 2]), model.basis, model.mean_w[flat],
                              model.cov_w[np.ix_(flat, flat)], cfg, rng=np.random.default_rng(seeds[k]))
         before = []
         for a, b in zip(hs[:-1], hs[1:]):
@@ -99,5 +101,5 @@ def test_cli_json_output(trained, capsys):
     _, path, _, bag = trained
     assert eval_main(["--model", str(path), str(bag), "--json", "--no-baseline"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc[0]["legs"]["L"]["summary"]["promp"]["knee"]["cycles"] == 13
+    assert doc[0]["legs"]["left"]["summary"]["promp"]["knee"]["cycles"] == 13
     assert "convergence" in doc[0]["definitions"]

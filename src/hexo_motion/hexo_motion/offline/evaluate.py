@@ -2,12 +2,11 @@
 
 What runs is the live graph's code, without the transport:
 
-* segmentation.py: heel strikes from the shoe forces with core.gait_events (the gait-phase node),
+* segmentation.py: heel strikes from the shoe forces with core.gait_event_detection (the gait-phase node),
   cycles checked with online_adapter.validate_cycle (the adapter node);
-* ProMP-PI^BB: one :class:`~hexo_motion.core.online_adapter.LegAdapter` per leg, built exactly like
-  nodes/pibb_adapter_node.py builds it (mean = the leg's block of the model mean, exploration
-  covariance = the leg's block of the model covariance, the node's AdapterConfig, RNG streams
-  SeedSequence(seed).spawn(2) in leg order left, right), ``update_on_cycle`` at every cycle;
+* ProMP-PI^BB: :class:`~hexo_motion.core.cycle_adapter.GaitAdapter`, the adapter node's own core
+  (the same object the node builds from the same AdapterConfig and seed), its ``update_on_cycle``
+  at every usable cycle;
 * DMP-PI^2 baseline side by side: per leg one rhythmic DMP per joint (N = 20, the paper's
   choice) fitted to the mean training cycle stored in the model, PI^2 (core.pi2, K = the same
   number of rollouts, per-step costs Eq. 13 against the same resampled measured cycle, same
@@ -53,36 +52,18 @@ import time
 
 import numpy as np
 
-from ..core.online_adapter import AdapterConfig, CycleRejected, CycleTarget, LegAdapter
+from hexo_common.joints import LEG_LABEL, LEGS
+
+from ..core.cycle_adapter import GaitAdapter
+from ..core.leg_blocks import leg_blocks
+from ..core.online_adapter import AdapterConfig, CycleTarget
 from ..core.pi2 import PI2, PI2Config
 from ..core.policies import DMPPolicy, TrackingTask
 from ..core.costs import trajectory_rmse
 from ..core.cycles import resample_cycle
-from .importer import LEG_NAME, LEGS
-from .segmentation import detect_cycles, leg_cycles, leg_of, read_walk
+from .segmentation import detect_cycles, leg_cycles, read_walk
 
 from ..core.tracking_metrics import DEFINITIONS, series_summary  # noqa: F401  (one definition, re-exported)
-
-
-def _leg_blocks(model, leg: str):
-    idx = [k for k, j in enumerate(model.joint_names) if leg_of(j) == leg]
-    n = model.num_basis
-    flat = (np.array(idx)[:, None] * n + np.arange(n)).reshape(-1)
-    return idx, flat
-
-
-def node_adapters(model, config: AdapterConfig, seed: int = 0) -> dict:
-    """LegAdapters exactly as pibb_adapter_node builds them (leg block of mean and covariance)."""
-    seeds = np.random.SeedSequence(int(seed)).spawn(len(LEGS))
-    out = {}
-    for leg, s in zip(LEGS, seeds):
-        idx, flat = _leg_blocks(model, leg)
-        if not idx:
-            continue
-        out[leg] = LegAdapter(LEG_NAME[leg], [model.joint_names[k] for k in idx], model.basis,
-                              model.mean_w[flat], model.cov_w[np.ix_(flat, flat)], config,
-                              rng=np.random.default_rng(s))
-    return out
 
 
 class DmpBaseline:
@@ -111,18 +92,28 @@ class DmpBaseline:
         return before, after, time.perf_counter() - start
 
 
+def _stored_leg_key(per_leg: dict, leg: str) -> str | None:
+    """The key of `leg` in a model file's per-leg metadata: "left"/"right", or the "L"/"R" labels
+    of model files written before the one leg vocabulary (None = not stored)."""
+    for key in (leg, LEG_LABEL[leg]):
+        if key in per_leg:
+            return key
+    return None
+
+
 def dmp_baselines(model, config: AdapterConfig, seed: int = 0) -> dict | None:
     data = model.metadata.get("dmp_baseline")
     if not data:
         return None
     seeds = np.random.SeedSequence(int(seed) + 1_000_003).spawn(len(LEGS))
     mean_cycle = np.asarray(data["mean_cycle"], dtype=float)
+    blocks = leg_blocks(model.joint_names, model.num_basis)
     out = {}
     for leg, s in zip(LEGS, seeds):
-        idx, _ = _leg_blocks(model, leg)
-        if not idx or leg not in data["weight_cov"]:
+        key = _stored_leg_key(data["weight_cov"], leg)
+        if leg not in blocks or key is None:
             continue
-        out[leg] = DmpBaseline(mean_cycle[:, idx], np.asarray(data["weight_cov"][leg]), config,
+        out[leg] = DmpBaseline(mean_cycle[:, blocks[leg].joints], np.asarray(data["weight_cov"][key]), config,
                                int(data["num_basis"]), rng=np.random.default_rng(s))
     return out
 
@@ -170,10 +161,10 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
             return _base(walk, seed, config, control) | {"refused": why, "event_source": None, "legs": {}}
     spans, source = detect_cycles(walk)
     cycles = leg_cycles(walk, spans, config)
-    adapters = node_adapters(model, config, seed)
+    adapter = GaitAdapter(model, config, seed=seed)
     dmps = dmp_baselines(model, config, seed) if baseline else None
     legs_out = {}
-    for leg, adapter in adapters.items():
+    for leg in adapter.legs:
         rows, rejected = [], []
         for c in cycles.get(leg, []):
             if not c.usable:
@@ -183,10 +174,9 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
             if why:
                 rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": why})
                 continue
-            try:
-                res = adapter.update_on_cycle(c.times, c.q, c.span.t_start, c.span.t_end, cycle_index=c.span.index)
-            except CycleRejected as why:                      # cannot happen after leg_cycles; kept honest
-                rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": str(why)})
+            res = adapter.update_on_cycle(leg, c.times, c.q, None, c.span.t_start, c.span.t_end, c.span.index)
+            if res.kind != "updated":                         # cannot happen after leg_cycles; kept honest
+                rejected.append({"cycle": c.span.index, "t_start": c.span.t_start, "reason": res.reason})
                 continue
             row = {"cycle": c.span.index, "t_start": c.span.t_start, "duration": c.span.t_end - c.span.t_start,
                    "samples": int(len(c.times)),
@@ -204,8 +194,8 @@ def evaluate_walk(model, walk, config: AdapterConfig | None = None, seed: int = 
             summary[method] = {
                 _short(j): series_summary(r[:, k]) | {
                     "update_time_ms": float(np.median([row[method]["update_time"] for row in rows]) * 1e3)}
-                for k, j in enumerate(adapter.joint_names)}
-        legs_out[leg] = {"joints": adapter.joint_names, "cycles": rows, "rejected": rejected, "summary": summary}
+                for k, j in enumerate(adapter.joint_names(leg))}
+        legs_out[leg] = {"joints": adapter.joint_names(leg), "cycles": rows, "rejected": rejected, "summary": summary}
     return _base(walk, seed, config, control) | {"event_source": source, "legs": legs_out}
 
 
@@ -268,7 +258,7 @@ def control_line(res: dict) -> str | None:
             f"bridge {c['bridge_limited']}, envelope violations {c['violations']}")
 
 
-def format_report(results: list, legs=("L", "R")) -> str:
+def format_report(results: list, legs=LEGS) -> str:
     """Markdown Table-3-like report (hip/knee per cell) of evaluate_bag results, with definitions.
 
     A run that was not under control (a safe stop) gets "this run safe-stopped (...)" instead of
@@ -277,7 +267,7 @@ def format_report(results: list, legs=("L", "R")) -> str:
     for res in results:
         for leg in legs:
             if leg in res["legs"]:
-                lines.append(table_row(res["bag"], leg, res["legs"][leg]))
+                lines.append(table_row(res["bag"], LEG_LABEL[leg], res["legs"][leg]))
     if len(lines) == 2:
         lines = ["(no run walked under control: no table)"]
     refused = [f"- {res['bag']}: {res['refused']}: no result from it" for res in results if res.get("refused")]
