@@ -32,7 +32,7 @@ import os
 import tempfile
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -97,10 +97,6 @@ class AdaptationResult:
     @property
     def total_before(self) -> float:
         return float(np.sqrt(np.mean(self.cost_before ** 2)))
-
-    @property
-    def total_after(self) -> float:
-        return float(np.sqrt(np.mean(self.cost_after ** 2)))
 
 
 def validate_cycle(times, q, config: AdapterConfig, t_start: float, t_end: float) -> None:
@@ -313,10 +309,6 @@ def load_adapter_state(path: str, adapters: dict[str, LegAdapter], torque: dict 
             except ValueError as err:
                 raise AdapterStateError(f"{path}: leg {leg}: {err}") from None
     return doc.get("extra", {})
-
-
-def asdict_config(config: AdapterConfig) -> dict:
-    return asdict(config)
 
 
 class SampleRejected(ValueError):
