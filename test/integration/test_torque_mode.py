@@ -1,6 +1,6 @@
 """The black-box cost mode live: pibb_adapter with cost_mode interaction_torque in the closed loop.
 
-The demo's Walk (recorder, gait phase, generator, adapter, simulator + bridge, operator) on a
+The demo's StageRunner (recorder, gait phase, generator, adapter, simulator + bridge, operator) on a
 short walk: one perturbed rollout executed per cycle, scored by the torque the simulated drives
 report, a mean update every 4 cycles (per-basis credit, the default)."""
 from __future__ import annotations
@@ -19,9 +19,9 @@ UPDATE_EVERY = 4
 def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, training_model, tmp_path):
     from hexo_motion.bag.reader import BagReader
     from hexo_motion.demo.processes import NodeProcess
-    from hexo_motion.demo.run import Walk, analyse_torque
+    from hexo_motion.demo.run import StageRunner, analyse_torque
 
-    walk = Walk(tmp_path, domain_env, "virtual", 0.5)
+    walk = StageRunner(tmp_path, domain_env, "virtual", 0.5)
     bag = walk.run("torque", "new_short_light", 20.0, 21, model=training_model,
                    adapter_params={"cost_mode": "interaction_torque", "torque.update_every": UPDATE_EVERY})
     reader = BagReader(bag)

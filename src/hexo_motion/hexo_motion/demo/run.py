@@ -71,7 +71,7 @@ def _progress(label: str, done: float, total: float, width: int = 30) -> None:
     sys.stderr.flush()
 
 
-class Walk:
+class StageRunner:
     """One simulated subject walking while a chosen part of the graph runs and is recorded."""
 
     def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float, limits=None):
@@ -558,7 +558,7 @@ def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
     _say(f"Commands are signed with a key of this run only ({key}, mode 0600, removed at the end); joint limits "
          f"from {limits_src} (copied to {out / LIMITS_FILE}). The bridge starts stopped: once references flow, "
          "the operator step enables the drives (signed operator reset, then the ARM's reset).")
-    walk = Walk(out, env, bus, args.rate, limits)
+    walk = StageRunner(out, env, bus, args.rate, limits)
 
     _say("\n[1/3] Training subjects walk in zero-force mode (recorded to MCAP)")
     train_bags = [walk.run(f"train_{i + 1}", subj, args.train_seconds, args.seed + i)

@@ -10,7 +10,7 @@ Thin shell around core.cycle_adapter.GaitAdapter (cost_mode "tracking", the pape
        /diagnostics        refused cycles with their reasons, updates, state file
 
 `target_memory` (default 0.5; 0 = the paper's last-cycle target) averages recent cycles into
-each update's target (why: core/online_adapter.py).
+each update's target (why: docs/decisions.md, "PI^BB: target memory (the target of an update)").
 
 The weights it publishes are signed (hexo_common.ros_signing, link LINK_ADAPTER, key from the
 parameter `key_file`, "" = $HEXO_KEY_FILE or ~/.config/hexo/command.key): without a readable,
@@ -190,7 +190,7 @@ class PibbAdapterNode(Node):
         self.joint_gate.accept(t)
         self.last_arrival = now
         self.counters["samples"] += 1
-        self.handle(self.core.add_sample(t, pos, eff))
+        self.on_outcomes(self.core.add_sample(t, pos, eff))
 
     def on_event(self, msg: GaitEvent) -> None:
         if msg.leg not in ("left", "right"):
@@ -209,10 +209,10 @@ class PibbAdapterNode(Node):
             self.guard.reject(reason, f"{msg.leg} heel strike at {strike:.3f} s, clock {now_sec(self):.3f} s")
             return
         gate.accept(strike)
-        self.handle(self.core.heel_strike(msg.leg, strike, int(msg.cycle_index), bool(msg.cycle_valid)))
+        self.on_outcomes(self.core.heel_strike(msg.leg, strike, int(msg.cycle_index), bool(msg.cycle_valid)))
 
     # ------------------------------------------------------------------ the core's outcomes
-    def handle(self, outcomes: list[CycleOutcome]) -> None:
+    def on_outcomes(self, outcomes: list[CycleOutcome]) -> None:
         """Count, log and publish what the core did with the cycles that just closed."""
         for o in outcomes:
             if o.kind == "dropped":

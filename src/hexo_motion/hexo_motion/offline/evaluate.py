@@ -25,14 +25,8 @@ Definitions (printed with every report):
   0.01 rad, 3 sigma)] and from which the running median of R over 3 cycles never leaves the band
   until the end of the walk (1 = already converged on the first cycle; "-" = never, or fewer
   than 6 usable cycles); sigma = 1.4826 x the median absolute deviation of R over the second
-  half of the walk (a robust estimate of the wearer's own cycle-to-cycle scatter of R). Why:
-  a real wearer's steps differ, so R after convergence scatters by +-0.01-0.02 rad (NONAN walks)
-  and "within 10 % of the final level" alone would call a converged walk unconverged until its
-  last cycles (measured: 32nd cycle for a walk visibly converged at the 3rd); on the exactly
-  repeated cycles of phase-averaged walks R shrinks toward the basis error, where a purely
-  relative band would demand sub-milliradian stability, hence the 0.01 rad floor (0.6 deg, a
-  quarter of the smallest after-adaptation RMSE of the paper's Table 3). The MAD ignores a rise
-  at the very end (a real divergence still leaves the band and reads "-").
+  half of the walk (a robust estimate of the wearer's own cycle-to-cycle scatter of R). Why this
+  band: docs/decisions.md, "Before, after, convergence: a band with a floor".
 * update time = median computation time of one update (ms).
 
 Runs not walked under control (issue 8): a bag recorded while the graph commanded the drives
