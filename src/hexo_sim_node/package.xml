@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>hexo_can_bridge</exec_depend>
+  <exec_depend>hexo_common</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>hexo_msgs</exec_depend>

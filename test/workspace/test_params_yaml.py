@@ -9,16 +9,47 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 NODES = {"gait_phase": "gait_phase_node.py", "promp_generator": "promp_generator_node.py",
          "pibb_adapter": "pibb_adapter_node.py"}
 
+# Nodes whose parameters come from a hexo_common.parameters table (module, attribute): their YAML
+# entries are checked against the declared types and ranges, not only the names.
+TABLES = {"gait_phase": ("hexo_motion.nodes.gait_phase_node", "PARAMS"),
+          "promp_generator": ("hexo_motion.nodes.promp_generator_node", "PARAMS")}
+
 
 def test_every_yaml_parameter_is_declared_by_its_node():
     doc = yaml.safe_load((REPO / "config" / "hexo_motion.yaml").read_text())
     for node, source in NODES.items():
-        text = (REPO / "src" / "hexo_motion" / "hexo_motion" / "nodes" / source).read_text()
-        declared = set(re.findall(r'\("([a-z_.]+)",', text))
         params = doc[node]["ros__parameters"]
         assert params, f"no parameters for {node}"
+        if node in TABLES:      # declared from a parameter table: names, types and ranges checked below
+            continue
+        text = (REPO / "src" / "hexo_motion" / "hexo_motion" / "nodes" / source).read_text()
+        declared = set(re.findall(r'\("([a-z_.]+)",', text))
         unknown = sorted(set(params) - declared)
         assert not unknown, f"{node}: config/hexo_motion.yaml sets undeclared parameters {unknown}"
+
+
+def test_yaml_values_fit_the_declared_types_and_ranges():
+    import importlib
+
+    import pytest
+    pytest.importorskip("rclpy")
+    from hexo_common.parameters import flatten
+
+    doc = yaml.safe_load((REPO / "config" / "hexo_motion.yaml").read_text())
+    problems = []
+    for node, (module, attr) in TABLES.items():
+        table = getattr(importlib.import_module(module), attr)
+        problems += table.check_values(flatten(doc[node]["ros__parameters"]), where=f"{node}: ")
+    assert not problems, "config/hexo_motion.yaml: " + "; ".join(problems)
+
+
+def test_the_yaml_check_catches_a_wrong_type_and_a_value_out_of_range():
+    import pytest
+    pytest.importorskip("rclpy")
+    from hexo_motion.nodes.gait_phase_node import PARAMS
+
+    assert PARAMS.check_values({"on_fraction": "0.2", "gyro_axis": 3, "refractory": 0.3}) == [
+        "on_fraction: expected a number, got str '0.2'", "gyro_axis: 3 is above the allowed range [0, 2]"]
 
 
 def test_per_run_parameters_are_left_to_the_command_line():

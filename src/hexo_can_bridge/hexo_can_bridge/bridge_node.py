@@ -18,36 +18,15 @@ replayed requests are refused and counted, and a signed reset is refused, with t
 future signatures are rejected and counted per reason in /diagnostics). Every command tick that
 sent frames publishes them on /hexo/command_sent (hexo_msgs/JointCommand).
 
-Parameters (defaults):
-  interface (socketcan), channel (vcan0)   python-can interface and channel
-  dbc_path, mapping_path ("" = installed share/hexo_can_bridge/config/{hexo.dbc,can_mapping.yaml})
-  key_file ("" = $HEXO_KEY_FILE or ~/.config/hexo/command.key)   the command signing key (hexo-keygen);
-                              absent or group/world readable -> the bridge refuses to start
-  joint_limits.<joint>.{position_min,position_max,velocity_max,acceleration_max} (read-only; defaults
-                              from the installed share/hexo_can_bridge/config/hexo_motion.yaml, so
-                              `--params-file config/hexo_motion.yaml` overrides them); limits wider than
-                              the DBC range of the joint's command signal -> the bridge refuses to start
-  stale_timeout (0.05 s)      diagnostics: a cyclic frame without a valid frame for longer is stale
-  watchdog_timeout (0.1 s)    no valid reference for longer -> safe stop
-  sensor_timeout (0.01 s)     an encoder/torque frame of a joint older -> safe stop SENSOR_STALE (checked
-                              every 5 ms tick: last frame -> safe-stop frame <= 15 ms at the 2 ms cycle)
-  frozen_repeats (3)          that many consecutive repeats of a sensor frame's counter -> SENSOR_FROZEN
-  tracking_error_max (0.5 rad), tracking_error_time (0.2 s)   |commanded - measured| above the bound
-                              for longer than the time -> TRACKING_ERROR
-  reference_max_age (0.1 s)   references stamped longer ago are rejected (stale_stamp), and the most a
-                              reference is extrapolated by its velocity
-  reference_future_tolerance (0.05 s)  references stamped further in the future are rejected (future_stamp)
-  signature_max_age (1.0 s), signature_future_tolerance (0.5 s)  of the signature timestamps (wall clock)
-  command_period (0.0 = DBC cycle of the command frames, s): tick period = the envelope's dt
-  diagnostics_period (1.0 s)  periodic /diagnostics; changes (stale, bus lost, safe stop) are
-                              published within health_check_period (0.02 s)
-  unknown_ids_top (16)        unknown CAN IDs listed in diagnostics (the rest as "others")
-  rcvbuf_bytes (4194304), reopen_backoff_initial (0.05 s), reopen_backoff_max (1.0 s)
-  stamp_source ("" = auto: "kernel" = the CAN frame's receive timestamp, or "ros" = the node clock
-                at receive when use_sim_time is set; a simulator that stamps its frames with
-                simulated time, like demo.sim_host's, keeps "kernel")
-  joint_states_topic, imu_topic, shoes_topic, status_topic, reference_topic,
-  command_sent_topic (/hexo/command_sent)   ("" = from the mapping)
+Parameters: the table PARAMS below (name, default from the core class it configures, unit,
+range; `ros2 param describe /can_bridge <name>` shows the same), plus key_file ("" = $HEXO_KEY_FILE
+or ~/.config/hexo/command.key: the command signing key from hexo-keygen; absent or group/world
+readable -> the bridge refuses to start) and
+joint_limits.<joint>.{position_min,position_max,velocity_max,acceleration_max} (read-only; defaults
+from the installed share/hexo_can_bridge/config/hexo_motion.yaml, so `--params-file
+config/hexo_motion.yaml` overrides them; limits wider than the DBC range of the joint's command
+signal -> the bridge refuses to start). Every parameter is read-only: the bridge builds its
+interlocks, bus and publishers from them at start.
 Time: every age check (watchdog, stale frames, interlocks, reference age) runs on the node's clock;
 a backward jump of it (rclpy jump callback, or seen by a tick) -> safe stop CLOCK_JUMP, logged.
 """
@@ -57,40 +36,84 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from hexo_msgs.msg import ExoStatus, JointCommand, JointReference, ShoeForces
 from hexo_msgs.srv import OperatorReset
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
 from sensor_msgs.msg import Imu, JointState
 
-from hexo_common.joint_limits import JointLimitsError
+from hexo_common import qos
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_limits import declare_joint_limits
-from hexo_common.ros_signing import SigningKeyError, verifier_from_node
-from hexo_common.timeconv import seconds_to_sec_nanosec
+from hexo_common.ros_parameters import declare_parameters
+from hexo_common.ros_signing import verifier_from_node
+from hexo_common.timeconv import to_sec, to_stamp
 
 from .bus_io import BusIO
 from .core import BridgeCore
+from .watchdog import CommandWatchdog
 from .health import ThrottledLog
-from .mapping import MappingError
 from .protocol import Protocol
 
-RELIABLE_LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_topic = lambda name, what: Param(name, "", f"{what} ('' = the mapping's topic)")
+PARAMS = ParamTable([
+    Param.of(BusIO, "interface", description="python-can interface (socketcan, virtual, ...)"),
+    Param.of(BusIO, "channel", description="python-can channel (e.g. can0, vcan0)"),
+    Param("dbc_file", "", "the bus's DBC file ('' = the installed config/hexo.dbc)"),
+    Param("mapping_file", "", "frame <-> joint/sensor mapping ('' = the installed config/can_mapping.yaml)"),
+    Param.of(BridgeCore, "stale_timeout", description="diagnostics: a cyclic frame without a valid frame "
+             "for longer is stale", unit="s", low=0.001, high=10.0),
+    Param.of(BridgeCore, "watchdog_timeout", description="no valid reference for longer -> safe stop "
+             "REFERENCE_TIMEOUT", unit="s", low=0.001, high=10.0),
+    Param.of(CommandWatchdog, "sensor_timeout", description="an encoder/torque frame of a joint older -> safe "
+             "stop SENSOR_STALE (checked every command tick)", unit="s", low=0.001, high=10.0),
+    Param.of(CommandWatchdog, "frozen_repeats", description="consecutive repeats of a sensor frame's counter "
+             "-> safe stop SENSOR_FROZEN", low=1, high=1000),
+    Param.of(CommandWatchdog, "tracking_error_max", description="|commanded - measured| above this for "
+             "tracking_error_time -> safe stop TRACKING_ERROR", unit="rad", low=0.001, high=10.0),
+    Param.of(CommandWatchdog, "tracking_error_time", description="how long the tracking error may exceed "
+             "tracking_error_max", unit="s", low=0.0, high=60.0),
+    Param.of(CommandWatchdog, "reference_max_age", description="references stamped longer ago are rejected "
+             "(stale_stamp); the most a reference is extrapolated by its velocity", unit="s", low=0.001, high=10.0),
+    Param.of(CommandWatchdog, "reference_future_tolerance", description="references stamped further in the "
+             "future are rejected (future_stamp)", unit="s", low=0.0, high=10.0),
+    Param.of(verifier_from_node, "max_age", name="signature_max_age", description="oldest accepted signature "
+             "timestamp (wall clock)", unit="s", low=0.001, high=3600.0),
+    Param.of(verifier_from_node, "future_tolerance", name="signature_future_tolerance", description="newest "
+             "accepted signature timestamp ahead of the wall clock", unit="s", low=0.0, high=3600.0),
+    Param("command_period", 0.0, "command tick period = the envelope's dt (0 = the DBC cycle of the command "
+          "frames)", unit="s", low=0.0, high=1.0),
+    Param("diagnostics_period", 1.0, "period of /diagnostics (changes are published within "
+          "health_check_period)", unit="s", low=0.01, high=3600.0),
+    Param("health_check_period", 0.02, "how often a change (stale frame, bus lost, safe stop) is looked for",
+          unit="s", low=0.001, high=10.0),
+    Param.of(BridgeCore, "unknown_ids_top", description="unknown CAN IDs listed in diagnostics (the rest as "
+             "'others')", low=0, high=2048),
+    Param.of(BusIO, "rcvbuf_bytes", description="socket receive buffer", unit="bytes", low=0, high=1 << 30),
+    Param.of(BusIO, "backoff_initial", name="reopen_backoff_initial", description="first wait before reopening "
+             "a lost bus (doubles up to reopen_backoff_max)", unit="s", low=0.001, high=60.0),
+    Param.of(BusIO, "backoff_max", name="reopen_backoff_max", description="longest wait between reopen attempts",
+             unit="s", low=0.001, high=600.0),
+    Param("stamp_source", "", "'' = auto ('ros' on use_sim_time, else 'kernel'), 'kernel' = the frame's "
+          "receive timestamp, 'ros' = the node clock at receive", choices=("", "kernel", "ros")),
+    _topic("joint_states_topic", "sensor_msgs/JointState out"),
+    _topic("imu_topic", "sensor_msgs/Imu out"),
+    _topic("shoes_topic", "hexo_msgs/ShoeForces out"),
+    _topic("status_topic", "hexo_msgs/ExoStatus out (latched)"),
+    _topic("reference_topic", "hexo_msgs/JointReference in (signed)"),
+    Param("command_sent_topic", "/hexo/command_sent", "hexo_msgs/JointCommand out: the frames of each command tick"),
+])
 
 
-def _time_msg(t: float):
-    from builtin_interfaces.msg import Time
-
-    sec, nanosec = seconds_to_sec_nanosec(t)          # carries at the second boundary
-    return Time(sec=sec, nanosec=nanosec)
+def _check_backoff(v: dict):
+    if v["reopen_backoff_initial"] > v["reopen_backoff_max"]:
+        return (f"parameter reopen_backoff_initial ({v['reopen_backoff_initial']} s) must not exceed "
+                f"reopen_backoff_max ({v['reopen_backoff_max']} s)")
+    return None
 
 
 class RosSink:
@@ -101,14 +124,14 @@ class RosSink:
         m = protocol.mapping
         topic = node.topic
         self.js_pub = node.create_publisher(JointState, topic("joint_states_topic", m.joint_state_topic),
-                                            qos_profile_sensor_data)
-        self.imu_pub = node.create_publisher(Imu, topic("imu_topic", m.imu_topic), qos_profile_sensor_data)
-        self.wrench_pubs = [node.create_publisher(WrenchStamped, w.topic, qos_profile_sensor_data) for w in m.wrenches]
+                                            qos.SENSOR)
+        self.imu_pub = node.create_publisher(Imu, topic("imu_topic", m.imu_topic), qos.SENSOR)
+        self.wrench_pubs = [node.create_publisher(WrenchStamped, w.topic, qos.SENSOR) for w in m.wrenches]
         self.wrench_frames = [w.frame_id for w in m.wrenches]
-        self.shoe_pub = node.create_publisher(ShoeForces, topic("shoes_topic", m.shoes_topic), qos_profile_sensor_data)
-        self.status_pub = node.create_publisher(ExoStatus, topic("status_topic", m.status_topic), STATUS_QOS)
+        self.shoe_pub = node.create_publisher(ShoeForces, topic("shoes_topic", m.shoes_topic), qos.SENSOR)
+        self.status_pub = node.create_publisher(ExoStatus, topic("status_topic", m.status_topic), qos.STATUS)
         self.cmd_pub = node.create_publisher(JointCommand, topic("command_sent_topic", "/hexo/command_sent"),
-                                             RELIABLE_LATEST)
+                                             qos.RELIABLE)
         self.js_frame, self.imu_frame, self.shoe_frame = m.joint_state_frame_id, m.imu_frame_id, m.shoes_frame_id
         self.watchdog = None  # set by the node (safe-stop state goes into ExoStatus)
 
@@ -184,35 +207,21 @@ class RosSink:
 class CanBridgeNode(Node):
     def __init__(self, **kwargs):
         super().__init__("can_bridge", **kwargs)
-        P = self.declare_parameter
-        self.interface = P("interface", "socketcan").value
-        self.channel = P("channel", "vcan0").value
-        dbc, mapping = P("dbc_path", "").value, P("mapping_path", "").value
-        num = lambda name, default: float(P(name, default, ParameterDescriptor(dynamic_typing=True)).value)
-        stale = num("stale_timeout", 0.05)
-        wd = num("watchdog_timeout", 0.1)
-        interlocks = dict(sensor_timeout=num("sensor_timeout", 0.01),
-                          frozen_repeats=int(num("frozen_repeats", 3)),
-                          tracking_error_max=num("tracking_error_max", 0.5),
-                          tracking_error_time=num("tracking_error_time", 0.2),
-                          reference_max_age=num("reference_max_age", 0.1),
-                          reference_future_tolerance=num("reference_future_tolerance", 0.05))
-        sig_age, sig_future = num("signature_max_age", 1.0), num("signature_future_tolerance", 0.5)
-        cmd_period = num("command_period", 0.0)
-        diag_period = num("diagnostics_period", 1.0)
-        check_period = num("health_check_period", 0.02)
-        top = int(num("unknown_ids_top", 16))
-        rcvbuf = int(P("rcvbuf_bytes", 4 << 20).value)
-        b0, bmax = num("reopen_backoff_initial", 0.05), num("reopen_backoff_max", 1.0)
-        self.stamp_source = P("stamp_source", "").value
-        for name in ("joint_states_topic", "imu_topic", "shoes_topic", "status_topic", "reference_topic",
-                     "command_sent_topic"):
-            P(name, "")
+        self.params = declare_parameters(self, PARAMS, validate=_check_backoff)
+        g = self.params.values
+        self.interface, self.channel = g["interface"], g["channel"]
+        stale, wd = g["stale_timeout"], g["watchdog_timeout"]
+        interlocks = {k: g[k] for k in ("sensor_timeout", "frozen_repeats", "tracking_error_max",
+                                        "tracking_error_time", "reference_max_age", "reference_future_tolerance")}
+        sig_age, sig_future = g["signature_max_age"], g["signature_future_tolerance"]
+        cmd_period, diag_period, check_period = g["command_period"], g["diagnostics_period"], g["health_check_period"]
+        top, rcvbuf = g["unknown_ids_top"], g["rcvbuf_bytes"]
+        b0, bmax = g["reopen_backoff_initial"], g["reopen_backoff_max"]
+        self.stamp_source = g["stamp_source"]
+        dbc, mapping = g["dbc_file"], g["mapping_file"]
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         if not self.stamp_source:   # auto: frame stamps on a real bus, the node clock on sim time
             self.stamp_source = "ros" if self.sim_time else "kernel"
-        if self.stamp_source not in ("kernel", "ros"):
-            raise ValueError(f"parameter stamp_source must be 'kernel' or 'ros', got {self.stamp_source!r}")
 
         self.protocol = Protocol.load(dbc or None, mapping or None)
         m = self.protocol.mapping
@@ -235,8 +244,8 @@ class CanBridgeNode(Node):
         self.sink.watchdog = self.core.watchdog
         self.command_period = self.core.watchdog.command_period
         self.create_subscription(JointReference, self.topic("reference_topic", m.reference_topic),
-                                 self._on_reference, RELIABLE_LATEST)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_LATEST)
+                                 self._on_reference, qos.RELIABLE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE)
         self.create_timer(diag_period, self.publish_diagnostics)
         self.create_timer(check_period, self._check_health)
         self.create_service(OperatorReset, "~/operator_reset", self._on_reset)
@@ -262,7 +271,7 @@ class CanBridgeNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def node_time_msg(self, t: float):
-        return _time_msg(t)
+        return to_stamp(t)
 
     def topic(self, param: str, default: str) -> str:
         value = self.get_parameter(param).value if self.has_parameter(param) else ""
@@ -271,7 +280,7 @@ class CanBridgeNode(Node):
     def stamp(self, t: float):
         if self.stamp_source == "ros":
             return self.get_clock().now().to_msg()
-        return _time_msg(t)
+        return to_stamp(t)
 
     # ------------------------------------------------------------------ threads
     def _rx_loop(self) -> None:
@@ -325,7 +334,7 @@ class CanBridgeNode(Node):
                 return
             st = msg.header.stamp
             self.core.on_reference(msg.joint_names, msg.position, msg.velocity, msg.status, now=self.now_s(),
-                                   stamp=st.sec + st.nanosec * 1e-9)
+                                   stamp=to_sec(st))
         except Exception as exc:  # never let a message end the node
             self.core.health.log("bug", f"unexpected error handling a reference: {exc!r}")
 
@@ -378,28 +387,7 @@ class CanBridgeNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = CanBridgeNode()
-        except (SigningKeyError, JointLimitsError, MappingError, ValueError) as err:
-            print(f"[can_bridge] error: {err}", file=sys.stderr, flush=True)
-            return 2
-        try:
-            rclpy.spin(node)
-        except RuntimeError:
-            if rclpy.ok():
-                raise  # (a take interrupted by the shutdown signal is not an error)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(CanBridgeNode, args, name="can_bridge")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from typing import Iterable, Mapping as TMapping
 
 import cantools
 
+from hexo_common.config_paths import ConfigNotFoundError, config_file
+
 from .mapping import Mapping, MappingError, check_against_dbc, load_mapping
 
 HLC_NODE = "HLC"  # the DBC node name of the high-level controller (this stack)
@@ -85,28 +87,19 @@ def crc8_sae_j1850(data: Iterable[int]) -> int:
 
 # ------------------------------------------------------------------------------ defaults
 
-def default_config_dir() -> pathlib.Path:
-    """share/hexo_can_bridge/config of the installed package, else the repository's config/."""
-    env = os.environ.get("HEXO_CONFIG_DIR")
-    if env:
-        return pathlib.Path(env)
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        share = pathlib.Path(get_package_share_directory("hexo_can_bridge")) / "config"
-        if (share / "hexo.dbc").is_file():
-            return share
-    except Exception:  # not installed / no ament index: fall back to the source tree
-        pass
-    return pathlib.Path(__file__).resolve().parents[3] / "config"
-
-
 def default_dbc_path() -> pathlib.Path:
-    return default_config_dir() / "hexo.dbc"
+    """The installed config/hexo.dbc (hexo_common.config_paths.config_file's rule)."""
+    return config_file("hexo_can_bridge", "hexo.dbc")
 
 
 def default_mapping_path() -> pathlib.Path:
-    return default_config_dir() / "can_mapping.yaml"
+    """The installed config/can_mapping.yaml (hexo_common.config_paths.config_file's rule)."""
+    return config_file("hexo_can_bridge", "can_mapping.yaml")
+
+
+def default_config_dir() -> pathlib.Path:
+    """The folder of the default DBC (the package's installed config/)."""
+    return default_dbc_path().parent
 
 
 # ------------------------------------------------------------------------------ codec
@@ -176,8 +169,11 @@ class Protocol:
     @classmethod
     def load(cls, dbc_path: str | os.PathLike | None = None, mapping_path: str | os.PathLike | None = None) -> "Protocol":
         """Load the DBC (strict cantools parse) and the mapping; defaults are the installed config."""
-        dbc_path = pathlib.Path(dbc_path) if dbc_path else default_dbc_path()
-        mapping_path = pathlib.Path(mapping_path) if mapping_path else default_mapping_path()
+        try:
+            dbc_path = pathlib.Path(dbc_path) if dbc_path else default_dbc_path()
+            mapping_path = pathlib.Path(mapping_path) if mapping_path else default_mapping_path()
+        except ConfigNotFoundError as exc:
+            raise MappingError(str(exc)) from None
         try:
             db = cantools.database.load_file(str(dbc_path), strict=True)
         except FileNotFoundError as exc:

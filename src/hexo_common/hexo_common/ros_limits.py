@@ -7,21 +7,19 @@ them. Used by every node that commands or checks joint motion (generator, CAN br
 """
 from __future__ import annotations
 
-import os
 from typing import Sequence
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 
+from .config_paths import config_file
 from .joint_limits import FIELDS, JointLimits, JointLimitsError
 
 UNITS = {"position_min": "rad", "position_max": "rad", "velocity_max": "rad/s", "acceleration_max": "rad/s^2"}
 
 
 def installed_params_file(package: str) -> str:
-    """share/<package>/config/hexo_motion.yaml of the installed workspace."""
-    from ament_index_python.packages import get_package_share_directory
-
-    return os.path.join(get_package_share_directory(package), "config", "hexo_motion.yaml")
+    """share/<package>/config/hexo_motion.yaml of the installed workspace (config_paths' rule)."""
+    return str(config_file(package, "hexo_motion.yaml"))
 
 
 def declare_joint_limits(node, joint_names: Sequence[str], package: str) -> JointLimits:

@@ -24,7 +24,6 @@ Command-line shortcuts (override the parameters): --subject NAME --seed N --mode
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import threading
 import time
@@ -32,20 +31,39 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from hexo_common import qos
 from hexo_common.joints import LEGS
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
+from hexo_common.ros_parameters import declare_parameters
+from hexo_common.timeconv import to_stamp as _stamp
 
 from .sim_core import GroundTruth, SimCore
 from .wearer import JOINTS
 
-
-def _stamp(seconds: float):
-    from builtin_interfaces.msg import Time
-    sec = math.floor(seconds)
-    ns = int(round((seconds - sec) * 1e9))
-    if ns >= 1_000_000_000:
-        sec, ns = sec + 1, ns - 1_000_000_000
-    return Time(sec=int(sec), nanosec=ns)
+PARAMS = ParamTable([
+    Param("subject", "train_1", "the simulated wearer (a profile of config/sim_subjects.yaml)"),
+    Param.of(SimCore, "seed", description="random seed of the wearer's and the sensors' noise", low=0),
+    Param("interface", "socketcan", "python-can interface (socketcan, virtual, ...)"),
+    Param("channel", "vcan0", "python-can channel"),
+    Param.of(SimCore, "mode", description="the ARM's start mode", choices=("zero_force", "assist")),
+    Param("real_time", True, "pace the simulation to the wall clock (false: at `rate` x real time, /clock published)"),
+    Param("rate", 1.0, "pace when not real time, x real time (0 = as fast as possible)", low=0.0, high=1000.0),
+    Param.of(SimCore, "noise_scale", description="x the profile's sensor noise", low=0.0, high=100.0),
+    Param("duration", 0.0, "stop after this much simulated time (0 = run until stopped)", unit="s", low=0.0),
+    Param("steps", 0, "stop after this many ticks (0 = by duration)", low=0),
+    Param("gt_rate_hz", 500.0, "rate of the ground truth (0 = none)", unit="Hz", low=0.0, high=100000.0),
+    Param("clock_rate_hz", 1000.0, "rate of /clock when published", unit="Hz", low=0.0, high=100000.0),
+    Param("publish_clock", False, "publish /clock also in real time"),
+    Param("subjects_file", "", "subject profiles ('' = $HEXO_SIM_SUBJECTS or the installed config/sim_subjects.yaml)"),
+    Param("dbc_file", "", "the bus's DBC file ('' = the installed config/hexo.dbc)"),
+    Param("mapping_file", "", "frame <-> joint/sensor mapping ('' = the installed config/can_mapping.yaml)"),
+    Param("ground_truth_topic", "/hexo/sim/ground_truth", "hexo_msgs/SimGroundTruth out"),
+    Param("events_topic", "/hexo/sim/gait_events", "true heel strikes / toe-offs out (hexo_msgs/GaitEvent)"),
+    Param("start_time", -1.0, "ROS time of simulation time 0 (< 0 = the wall clock at start)", unit="s"),
+    Param.of(SimCore, "imu_location", description="where the bus's one IMU sits",
+             choices=("pelvis", "left_shank", "right_shank")),
+])
 
 
 def truth_to_msg(truth: GroundTruth, msg, time_offset: float):
@@ -83,21 +101,7 @@ def truth_to_msg(truth: GroundTruth, msg, time_offset: float):
 class SimNode(Node):
     def __init__(self, overrides: dict | None = None):
         super().__init__("hexo_sim", parameter_overrides=[Parameter(k, value=v) for k, v in (overrides or {}).items()])
-        p = {
-            "subject": "train_1", "seed": 0, "interface": "socketcan", "channel": "vcan0",
-            "mode": "zero_force", "real_time": True, "rate": 1.0, "noise_scale": 1.0,
-            "duration": 0.0, "steps": 0, "gt_rate_hz": 500.0, "clock_rate_hz": 1000.0,
-            "publish_clock": False, "subjects_file": "", "dbc_file": "", "mapping_file": "",
-            "ground_truth_topic": "/hexo/sim/ground_truth", "events_topic": "/hexo/sim/gait_events", "start_time": -1.0, "imu_location": "pelvis",
-        }
-        from rcl_interfaces.msg import ParameterDescriptor
-        for name, default in p.items():
-            # dynamic typing: `-p rate:=2` (an int) must not be refused for a float parameter
-            self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=isinstance(default, float)))
-        g = {name: self.get_parameter(name).value for name in p}
-        for name, default in p.items():
-            if isinstance(default, float):
-                g[name] = float(g[name])
+        g = dict(declare_parameters(self, PARAMS).values)
         self.cfg = g
         from hexo_can_bridge.protocol import Protocol
         import can
@@ -123,10 +127,10 @@ class SimNode(Node):
         self.lock = threading.Lock()
         from hexo_msgs.msg import SimGroundTruth
         self._gt_cls = SimGroundTruth
-        self.gt_pub = self.create_publisher(SimGroundTruth, g["ground_truth_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.gt_pub = self.create_publisher(SimGroundTruth, g["ground_truth_topic"], qos.GROUND_TRUTH)
         from hexo_msgs.msg import GaitEvent
         self._event_cls = GaitEvent
-        self.event_pub = self.create_publisher(GaitEvent, g["events_topic"], QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.event_pub = self.create_publisher(GaitEvent, g["events_topic"], qos.GROUND_TRUTH)
         self._events_sent = 0
         self._last_hs = dict.fromkeys(LEGS)
         self._hs_count = dict.fromkeys(LEGS, 0)
@@ -134,7 +138,7 @@ class SimNode(Node):
         if not g["real_time"] or g["publish_clock"]:
             from rosgraph_msgs.msg import Clock
             self._clock_cls = Clock
-            self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         from std_srvs.srv import Trigger
         self.create_service(Trigger, "~/operator_reset", self._on_reset)
         dt = self.sim.dt
@@ -250,27 +254,9 @@ def _parse_cli(argv):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     overrides, rest = _parse_cli(argv)
-    rclpy.init(args=[sys.argv[0]] + rest)
-    node = None
-    try:
-        try:
-            node = SimNode(overrides)
-        except (ValueError, KeyError, OSError) as err:
-            print(f"[hexo_sim] error: {err}", file=sys.stderr)
-            return 2
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        try:
-            while rclpy.ok() and not node.finished.is_set():
-                executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
-        return 1 if getattr(node, "error", None) else 0
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(lambda: SimNode(overrides), [sys.argv[0]] + rest, name="hexo_sim",
+                    until=lambda node: node.finished.is_set(),
+                    exit_code=lambda node: 1 if getattr(node, "error", None) else 0)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import yaml
 
+from hexo_common.config_paths import config_file
+
 
 @dataclass(frozen=True)
 class SubjectProfile:
@@ -75,22 +77,12 @@ _FIELDS = {f.name: f for f in dataclasses.fields(SubjectProfile)}
 
 
 def default_subjects_path() -> pathlib.Path:
-    """$HEXO_SIM_SUBJECTS, else the source tree's config/ when running from the source tree
-    (so an older installed copy never shadows the file being edited), else share/hexo_sim_node."""
+    """$HEXO_SIM_SUBJECTS (one file), else the installed config/sim_subjects.yaml of hexo_sim_node
+    (hexo_common.config_paths.config_file's rule). Raises FileNotFoundError naming where it looked."""
     env = os.environ.get("HEXO_SIM_SUBJECTS")
     if env:
         return pathlib.Path(env)
-    here = pathlib.Path(__file__).resolve()
-    candidates = [here.parents[2] / ".." / "config" / "sim_subjects.yaml"]  # src/hexo_sim_node/hexo_sim_node
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(pathlib.Path(get_package_share_directory("hexo_sim_node")) / "config" / "sim_subjects.yaml")
-    except Exception:  # not installed / no ament index
-        pass
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    raise FileNotFoundError(f"sim_subjects.yaml not found (looked in {[str(c) for c in candidates]}); set HEXO_SIM_SUBJECTS")
+    return config_file("hexo_sim_node", "sim_subjects.yaml")
 
 
 def load_config(path=None) -> dict:

@@ -191,16 +191,10 @@ def read_control(bag, key: bytes | None = None) -> ControlRecord:
 
 
 def limits_file() -> pathlib.Path:
-    """The installed hexo_motion params file (the nodes' default envelope), else the source tree's
-    config/hexo_motion.yaml."""
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(pathlib.Path(get_package_share_directory("hexo_motion")) / "config" / "hexo_motion.yaml")
-    except Exception:  # noqa: BLE001  (not installed: the source tree's file)
-        pass
-    candidates.append(pathlib.Path(__file__).resolve().parents[4] / "config" / "hexo_motion.yaml")
-    return next((p for p in candidates if p.is_file()), candidates[-1])
+    """The installed hexo_motion params file (the nodes' default envelope; config_paths' rule)."""
+    from hexo_common.config_paths import config_file
+
+    return config_file("hexo_motion", "hexo_motion.yaml")
 
 
 def load_limits(path=None):

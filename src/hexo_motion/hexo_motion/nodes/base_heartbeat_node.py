@@ -18,45 +18,42 @@ from __future__ import annotations
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from .ros_util import spin_node
+from hexo_common import qos
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param
+from hexo_common.ros_parameters import declare_parameters
+from hexo_common.timeconv import ns_to_stamp
 
-HEARTBEAT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+PARAMS = [
+    Param("topic", "/hexo/base_heartbeat", "std_msgs/Header out"),
+    Param("period", 0.05, "time between heartbeats (steady clock)", unit="s", low=0.001, high=10.0),
+    Param("station", "base_station", "frame_id of the heartbeats"),
+]
 
 
 class BaseHeartbeatNode(Node):
     def __init__(self):
         super().__init__("base_heartbeat")
-        D = ParameterDescriptor
-        p = {x.name: x.value for x in self.declare_parameters("", [
-            ("topic", "/hexo/base_heartbeat", D(read_only=True)),
-            ("period", 0.05, D(description="s between heartbeats (steady clock)", read_only=True)),
-            ("station", "base_station", D(description="frame_id of the heartbeats", read_only=True)),
-        ])}
-        period = float(p["period"])
-        if not 0.001 <= period <= 10.0:
-            raise ValueError(f"parameter period must be in [0.001, 10] s, got {period}")
+        p = declare_parameters(self, PARAMS).values
+        period = p["period"]
         self.station = str(p["station"])
-        self.pub = self.create_publisher(Header, p["topic"], HEARTBEAT_QOS)
+        self.pub = self.create_publisher(Header, p["topic"], qos.HEARTBEAT)
         self.sent = 0
         self.create_timer(period, self.beat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"heartbeat on {p['topic']} every {period * 1000:.0f} ms")
 
     def beat(self) -> None:
-        msg = Header(frame_id=self.station)
-        msg.stamp.sec, ns = divmod(time.time_ns(), 1_000_000_000)
-        msg.stamp.nanosec = ns
+        msg = Header(frame_id=self.station, stamp=ns_to_stamp(time.time_ns()))
         self.pub.publish(msg)
         self.sent += 1
 
 
 def main(args=None) -> int:
-    return spin_node(BaseHeartbeatNode, args)
+    return run_node(BaseHeartbeatNode, args, name="base_heartbeat")
 
 
 if __name__ == "__main__":

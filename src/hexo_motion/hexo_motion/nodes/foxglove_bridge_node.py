@@ -32,7 +32,6 @@ import sys
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
@@ -40,7 +39,10 @@ from ..bag import qos as bag_qos
 from ..bag.reader import message_class
 from ..foxglove.endpoint import DEFAULT_HOST, DEFAULT_PORT, EndpointError, FoxgloveEndpoint
 from .input_guard import InputGuard
-from .ros_util import diagnostic, spin_node
+from hexo_common import qos as graph_qos
+from hexo_common.node_main import run_node
+
+from .ros_util import diagnostic
 
 #: What the demo records (hexo_motion.demo.run.RECORDED) and the layout shows.
 GRAPH_TOPICS = ("/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
@@ -67,8 +69,7 @@ class FoxgloveBridgeNode(Node):
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.forwarded: collections.Counter = collections.Counter()
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", graph_qos.RELIABLE)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(max(float(p["poll_period"]), 0.02), self.guard.wrap(self.upkeep), clock=steady)
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics), clock=steady)
@@ -136,7 +137,7 @@ class FoxgloveBridgeNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(FoxgloveBridgeNode, args)
+    return run_node(FoxgloveBridgeNode, args, name="foxglove_bridge")
 
 
 if __name__ == "__main__":

@@ -32,10 +32,14 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from hexo_common.joints import LEGS
+from hexo_common import qos
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
+from hexo_common.ros_parameters import declare_parameters
+from hexo_common.timeconv import to_sec, to_stamp
 from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
@@ -43,48 +47,61 @@ from ..core.gait_event import HEEL_STRIKE
 from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator, PhaseState, StampGate, check_shoe_load
 from .input_guard import InputGuard, on_backward_jump
-from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec, to_stamp
+from .ros_util import diagnostic, now_sec
 
-RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+_DS = DetectorSettings
+PARAMS = ParamTable([
+    Param("shoe_topic", "/hexo/shoe_forces", "hexo_msgs/ShoeForces in"),
+    Param("phase_topic", "/hexo/gait_phase", "hexo_msgs/GaitPhase out"),
+    Param("events_topic", "/hexo/gait_events", "hexo_msgs/GaitEvent out"),
+    Param.of(_DS, "body_weight", none_value=0.0, unit="N", low=0.0, high=5000.0,
+             description="body weight the thresholds are relative to (0 = calibrate from the stance peaks)"),
+    Param.of(_DS, "on_fraction", description="heel-strike threshold, fraction of body weight", low=0.01, high=1.0),
+    Param.of(_DS, "off_fraction", description="toe-off threshold (hysteresis), fraction of body weight",
+             low=0.0, high=1.0),
+    Param.of(_DS, "refractory_s", name="refractory", unit="s", low=0.0, high=5.0,
+             description="a second heel strike sooner than this is rejected"),
+    Param.of(_DS, "min_cycle_s", name="min_cycle", unit="s", low=0.05, high=10.0,
+             description="shortest plausible stride"),
+    Param.of(_DS, "max_cycle_s", name="max_cycle", unit="s", low=0.1, high=60.0,
+             description="longest plausible stride"),
+    Param.of(PhaseEstimator, "initial_cycle_s", name="initial_cycle", unit="s", low=0.1, high=10.0,
+             description="stride duration assumed until one is measured"),
+    Param("left_gyro_topic", "", "sensor_msgs/Imu of the left shank/foot: fallback when force is missing ('' = none)"),
+    Param("right_gyro_topic", "", "sensor_msgs/Imu of the right shank/foot ('' = none)"),
+    Param("gyro_axis", 1, "axis of the sagittal angular rate (0=x 1=y 2=z)", low=0, high=2),
+    Param.of(_DS, "gyro_sign", description="sign that makes the sagittal rate positive in swing", low=-1.0, high=1.0),
+    Param("stale_timeout", 0.1, "without shoe data this long the phase is published invalid", unit="s",
+          low=0.001, high=10.0),
+    Param("future_tolerance", 0.05, "a stamp further ahead of the node clock is rejected (future_stamp)",
+          unit="s", low=0.0, high=10.0),
+    Param("max_age", 5.0, "a stamp older than this is rejected (stale_stamp)", unit="s", low=0.001, high=3600.0),
+    Param("jump_back", 0.5, "a stamp this far behind its stream's last one is a time jump (reset)", unit="s",
+          low=0.0, high=3600.0),
+    Param("min_force", -50.0, "lowest plausible shoe load", unit="N", low=-10000.0, high=10000.0),
+    Param("max_force", 5000.0, "highest plausible shoe load", unit="N", low=-10000.0, high=100000.0),
+    Param("max_gyro", 50.0, "highest plausible |angular rate|; applied at once when set at run time",
+          unit="rad/s", low=0.001, high=1000.0, runtime=True),
+])
+
+
+def _check_forces(v: dict):
+    if not v["min_force"] < v["max_force"]:
+        return f"parameter min_force ({v['min_force']}) must be below max_force ({v['max_force']})"
+    if not v["min_cycle"] < v["max_cycle"]:
+        return f"parameter min_cycle ({v['min_cycle']}) must be below max_cycle ({v['max_cycle']})"
+    return None
 
 
 class GaitPhaseNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("gait_phase", **node_kwargs)     # node_kwargs: context, parameter_overrides (tests)
-        p = self.declare_parameters("", [
-            ("shoe_topic", "/hexo/shoe_forces"),
-            ("phase_topic", "/hexo/gait_phase"),
-            ("events_topic", "/hexo/gait_events"),
-            ("body_weight", 0.0),
-            ("on_fraction", 0.20),
-            ("off_fraction", 0.05),
-            ("refractory", 0.3),
-            ("min_cycle", 0.4),
-            ("max_cycle", 3.0),
-            ("initial_cycle", 1.1),
-            ("left_gyro_topic", ""),
-            ("right_gyro_topic", ""),
-            ("gyro_axis", 1),
-            ("gyro_sign", 1.0),
-            ("stale_timeout", 0.1),
-            ("future_tolerance", 0.05),
-            ("max_age", 5.0),
-            ("jump_back", 0.5),
-            ("min_force", -50.0),
-            ("max_force", 5000.0),
-            ("max_gyro", 50.0),
-        ])
-        par = {x.name: x.value for x in p}
+        self.params = declare_parameters(self, PARAMS, validate=_check_forces)
+        par = self.params.values                         # live: runtime changes land here
         self.par = par
         self.guard = InputGuard(self)
         self.trackers: dict[str, GaitPhaseTracker] = {}
         self.gyro_axis = int(par["gyro_axis"])
-        if self.gyro_axis not in (0, 1, 2):
-            raise ValueError(f"gyro_axis must be 0, 1 or 2, got {self.gyro_axis}")
-        if not float(par["min_force"]) < float(par["max_force"]):
-            raise ValueError(f"min_force ({par['min_force']}) must be below max_force ({par['max_force']})")
-        if not float(par["max_gyro"]) > 0:
-            raise ValueError(f"max_gyro must be positive, got {par['max_gyro']}")
         self.gates = {(leg, src): StampGate(par["future_tolerance"], par["max_age"], par["jump_back"])
                       for leg in LEGS for src in ("force", "gyro")}
         for leg in LEGS:
@@ -92,7 +109,7 @@ class GaitPhaseNode(Node):
             if par[f"{leg}_gyro_topic"]:
                 self.create_subscription(Imu, par[f"{leg}_gyro_topic"],
                                          self.guard.wrap(lambda m, leg=leg: self.on_gyro(leg, m), f"on_gyro_{leg}"),
-                                         qos_profile_sensor_data)
+                                         qos.SENSOR)
         self.stale_timeout = float(par["stale_timeout"])
         self.last_input = {leg: -math.inf for leg in LEGS}
         self.last_time = {leg: -math.inf for leg in LEGS}
@@ -102,21 +119,17 @@ class GaitPhaseNode(Node):
                          "time_jumps": 0}
         self.last_rejection = ""
         self.last_jump = ""
-        self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos_profile_sensor_data)
-        self.pub_event = self.create_publisher(GaitEventMsg, par["events_topic"], RELIABLE)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(ShoeForces, par["shoe_topic"], self.guard.wrap(self.on_shoes), sensor_qos())
+        self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos.SENSOR)
+        self.pub_event = self.create_publisher(GaitEventMsg, par["events_topic"], qos.RELIABLE_DEEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE_DEEP)
+        self.create_subscription(ShoeForces, par["shoe_topic"], self.guard.wrap(self.on_shoes), qos.sensor_stream())
         self.create_timer(self.stale_timeout / 2, self.guard.wrap(self.on_watch))
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))
         self._jump_handle = on_backward_jump(self, self.guard.wrap(self.reset, "on_clock_jump"))
 
     def _new_tracker(self, leg: str) -> GaitPhaseTracker:
         par = self.par
-        settings = DetectorSettings(
-            body_weight=par["body_weight"] if par["body_weight"] > 0 else None,
-            on_fraction=par["on_fraction"], off_fraction=par["off_fraction"], refractory_s=par["refractory"],
-            min_cycle_s=par["min_cycle"], max_cycle_s=par["max_cycle"],
-            gyro=bool(par[f"{leg}_gyro_topic"]), gyro_sign=par["gyro_sign"])
+        settings = self.params.config(DetectorSettings, gyro=bool(par[f"{leg}_gyro_topic"]))
         return GaitPhaseTracker(leg_event_tracker(leg, settings),
                                 PhaseEstimator(leg, initial_cycle_s=par["initial_cycle"]))
 
@@ -252,4 +265,4 @@ class GaitPhaseNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(GaitPhaseNode, args))
+    raise SystemExit(run_node(GaitPhaseNode, args, name="gait_phase"))

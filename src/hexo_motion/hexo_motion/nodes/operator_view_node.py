@@ -32,24 +32,38 @@ import os
 import socket
 import threading
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..operator_view.core import TOPICS, ViewCore
 from ..operator_view.server import ViewServer
-from .ros_util import now_sec, spin_node
+from hexo_common import qos
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param
+from hexo_common.ros_parameters import declare_parameters
 
-BEST_EFFORT = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
-RELIABLE = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-STATUS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from .ros_util import now_sec
+
+BEST_EFFORT = qos.best_effort(50)
+RELIABLE = qos.RELIABLE_DEEP
+STATUS = qos.STATUS_VIEW
 ORDER = ["status", "command_sent", "diagnostics", "reference", "gait_event", "adaptation", "weights", "phase",
          "joint_state"]
 QOS = {"joint_state": BEST_EFFORT, "reference": BEST_EFFORT, "phase": BEST_EFFORT, "command_sent": BEST_EFFORT,
        "gait_event": RELIABLE, "adaptation": RELIABLE, "weights": RELIABLE, "diagnostics": RELIABLE,
        "status": STATUS}
+
+
+PARAMS = [
+    Param("host", "127.0.0.1", "address to serve on (loopback by default)"),
+    Param("port", 8765, "TCP port; 0 = pick a free one (logged)", low=0, high=65535),
+    Param("allow_remote", False, "allow a non-loopback host"),
+    Param("url_file", "", "write the page's URL to this file"),
+    Param("rate", 25.0, "snapshots per second pushed to the page (>= 20)", unit="Hz"),
+    Param("model_file", "", "ProMP model for the +-2 sigma band"),
+    Param("key_file", "", "operator key ('' = $HEXO_KEY_FILE or default)"),
+    Param("reset_service", "/can_bridge/operator_reset", "the bridge's operator reset service"),
+    Param("reset_timeout", 5.0, "how long a reset waits for the bridge's answer", unit="s"),
+] + [Param(f"{kind}_topic", topic, f"{type_name} in") for kind, (topic, type_name) in TOPICS.items()]
 
 
 def message_class(type_name: str):
@@ -71,18 +85,7 @@ def key_problem(key_file: str) -> str | None:
 class OperatorViewNode(Node):
     def __init__(self):
         super().__init__("operator_view")
-        D = ParameterDescriptor
-        params = [("host", "127.0.0.1", D(read_only=True, description="address to serve on (loopback by default)")),
-                  ("port", 8765, D(read_only=True, description="TCP port; 0 = pick a free one (logged)")),
-                  ("allow_remote", False, D(read_only=True, description="allow a non-loopback host")),
-                  ("url_file", "", D(read_only=True, description="write the page's URL to this file")),
-                  ("rate", 25.0, D(read_only=True, description="snapshots per second pushed to the page (>= 20)")),
-                  ("model_file", "", D(read_only=True, description="ProMP model for the +-2 sigma band")),
-                  ("key_file", "", D(read_only=True, description="operator key (\"\" = $HEXO_KEY_FILE or default)")),
-                  ("reset_service", "/can_bridge/operator_reset", D(read_only=True)),
-                  ("reset_timeout", 5.0, D(read_only=True))]
-        params += [(f"{kind}_topic", topic, D(read_only=True)) for kind, (topic, _) in TOPICS.items()]
-        p = {x.name: x.value for x in self.declare_parameters("", params)}
+        p = declare_parameters(self, PARAMS).values
         model = None
         if p["model_file"]:
             from ..core import promp_io
@@ -157,4 +160,4 @@ class OperatorViewNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(OperatorViewNode, args))
+    raise SystemExit(run_node(OperatorViewNode, args, name="operator_view"))

@@ -32,8 +32,10 @@ import time
 import rclpy
 from rclpy.utilities import remove_ros_args
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from hexo_common import qos as graph_qos
+from hexo_common.timeconv import ns_to_stamp
 
 from ..bag import qos as bag_qos
 from ..bag.reader import BagReadError, BagReader, message_class
@@ -150,7 +152,7 @@ class BagPlayer(Node):
 
             self._clock_msg = Clock()
             self.clock_pub = self.create_publisher(
-                Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                Clock, "/clock", graph_qos.CLOCK)
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         """True once every played topic has a matched subscription (False at the timeout)."""
@@ -165,7 +167,7 @@ class BagPlayer(Node):
 
     def publish_clock(self, bag_time_ns: int):
         msg = self._clock_msg
-        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_time_ns), 1_000_000_000)
+        msg.clock = ns_to_stamp(bag_time_ns)
         self.clock_pub.publish(msg)
 
     def _sleep_until(self, wall_target: float, wall_start: float, bag_start: int, state: dict):

@@ -31,53 +31,54 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration as RclDuration
 from rclpy.node import Node
 from rclpy.time import Time
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from diagnostic_msgs.msg import DiagnosticArray
+from hexo_common import qos
 from hexo_common.joints import leg_of
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_limits import declare_joint_limits
+from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
+from hexo_common.timeconv import to_sec
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
 from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator, SampleGrid
-from .ros_util import diagnostic, spin_node, to_sec
+from .ros_util import diagnostic
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-
-
-def _float(lo, hi, text, read_only=True):
-    return ParameterDescriptor(description=text, read_only=read_only,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
+_RG = ReferenceGenerator
+PARAMS = ParamTable([
+    Param("model_file", "", "ProMP model file written by hexo-learn (required)"),
+    Param("rate", 500.0, "reference rate; the envelope's sample period is 1/rate", unit="Hz", low=50.0, high=2000.0),
+    Param("phase_topic", "/hexo/gait_phase", "hexo_msgs/GaitPhase in"),
+    Param("weights_topic", "/hexo/promp_weights", "hexo_msgs/ProMPWeights in (signed)"),
+    Param("reference_topic", "/hexo/reference", "hexo_msgs/JointReference out (signed)"),
+    Param("preview_topic", "/hexo/reference_preview", "trajectory_msgs/JointTrajectory out, one cycle ahead"),
+    Param("preview_points", 50, "samples of the one-cycle preview", low=2, high=1000),
+    Param.of(_RG, "blend_phase", description="fraction of a cycle over which hand-overs are blended",
+             low=0.001, high=0.999),
+    Param.of(_RG, "stale_timeout", description="without a phase sample this long the leg brakes and holds",
+             unit="s", low=0.001, high=10.0),
+    Param.of(_RG, "future_tolerance", description="a phase stamp may lie this far ahead of the node clock",
+             unit="s", low=0.0, high=1.0),
+    Param.of(_RG, "trust_radius", description="trust region: Mahalanobis distance <= radius * sqrt(weights per leg)",
+             low=0.1, high=1e6),
+    Param("supervisor_topic", "", "base-station heartbeat (std_msgs/Header); '' = not required"),
+    Param("supervisor_timeout", 0.5, "without a heartbeat this long no references (the bridge stops)", unit="s",
+          low=0.01, high=60.0),
+])
 
 
 class PrompGeneratorNode(Node):
     def __init__(self):
         super().__init__("promp_generator")
-        D = ParameterDescriptor
-        p = {x.name: x.value for x in self.declare_parameters("", [
-            ("model_file", "", D(description="ProMP model file written by hexo-learn (required)", read_only=True)),
-            ("rate", 500.0, _float(50.0, 2000.0, "reference rate (Hz); the envelope's sample period is 1/rate")),
-            ("phase_topic", "/hexo/gait_phase", D(read_only=True)),
-            ("weights_topic", "/hexo/promp_weights", D(read_only=True)),
-            ("reference_topic", "/hexo/reference", D(read_only=True)),
-            ("preview_topic", "/hexo/reference_preview", D(read_only=True)),
-            ("preview_points", 50, D(description="samples of the one-cycle preview", read_only=True,
-                                     integer_range=[IntegerRange(from_value=2, to_value=1000)])),
-            ("blend_phase", 0.1, _float(0.001, 0.999, "fraction of a cycle over which hand-overs are blended")),
-            ("stale_timeout", 0.1, _float(0.001, 10.0, "s without a phase sample -> the leg brakes and holds")),
-            ("future_tolerance", 0.02, _float(0.0, 1.0, "s a phase stamp may lie ahead of the node clock")),
-            ("trust_radius", 5.0, _float(0.1, 1e6, "trust region: Mahalanobis distance <= radius * sqrt(weights per leg)")),
-            ("supervisor_topic", "", D(description="base-station heartbeat (std_msgs/Header); '' = not required",
-                                       read_only=True)),
-            ("supervisor_timeout", 0.5, _float(0.01, 60.0, "s without a heartbeat -> no references (bridge stops)")),
-        ])}
+        p = declare_parameters(self, PARAMS).values
         if not p["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
         model = promp_io.load(p["model_file"])
@@ -95,20 +96,18 @@ class PrompGeneratorNode(Node):
         self.joints = joints
         self.rejected: collections.Counter = collections.Counter()
         self.preview_points = int(p["preview_points"])
-        self.pub_ref = self.create_publisher(JointReference, p["reference_topic"], RELIABLE)
-        self.pub_preview = self.create_publisher(JointTrajectory, p["preview_topic"], RELIABLE)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(GaitPhase, p["phase_topic"], self.on_phase, qos_profile_sensor_data)
-        self.create_subscription(ProMPWeights, p["weights_topic"], self.on_weights, RELIABLE)
+        self.pub_ref = self.create_publisher(JointReference, p["reference_topic"], qos.RELIABLE)
+        self.pub_preview = self.create_publisher(JointTrajectory, p["preview_topic"], qos.RELIABLE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE)
+        self.create_subscription(GaitPhase, p["phase_topic"], self.on_phase, qos.SENSOR)
+        self.create_subscription(ProMPWeights, p["weights_topic"], self.on_weights, qos.RELIABLE)
         self.supervisor_timeout = float(p["supervisor_timeout"])
         self.supervisor_rx: float | None = None
         self.supervisor_lost_ticks = 0
         self.supervised = bool(p["supervisor_topic"])
         if self.supervised:
             from std_msgs.msg import Header
-            self.create_subscription(Header, p["supervisor_topic"], self.on_supervisor,
-                                     QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                                                history=HistoryPolicy.KEEP_LAST))
+            self.create_subscription(Header, p["supervisor_topic"], self.on_supervisor, qos.HEARTBEAT)
         self.grid = SampleGrid(int(round(1e9 / p["rate"])))
         self.create_timer(1.0 / p["rate"], self.on_tick)
         self.create_timer(1.0, self.on_diagnostics)
@@ -231,4 +230,4 @@ class PrompGeneratorNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(PrompGeneratorNode, args))
+    raise SystemExit(run_node(PrompGeneratorNode, args, name="promp_generator"))

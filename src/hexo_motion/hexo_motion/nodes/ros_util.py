@@ -1,34 +1,19 @@
-"""Small helpers the hexo_motion nodes share: time conversion, node main loop, config paths."""
+"""Small helpers the hexo_motion nodes share: the clock in seconds and a one-status diagnostic.
+
+The shared vocabulary lives in hexo_common: QoS profiles (hexo_common.qos), time conversion
+(hexo_common.timeconv.to_sec / to_stamp), config files (hexo_common.config_paths.config_file), the
+node main (hexo_common.node_main.run_node) and parameters (hexo_common.parameters). The names below
+are re-exported from there for code that still imports them from here (not copies).
+"""
 from __future__ import annotations
 
-import os
-import signal
-import sys
-
-import rclpy
-import rclpy.executors
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from hexo_common.timeconv import seconds_to_sec_nanosec
-
-
-def sensor_qos(depth: int = 500) -> QoSProfile:
-    """Best effort like qos_profile_sensor_data (so it matches the bridge's sensor publishers),
-    but with a deep queue: a consumer that needs EVERY sample of a cycle (phase detection, the
-    adapter's cycle buffer) must not lose a burst while its callback is busy with an update."""
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-def to_sec(stamp: Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def to_stamp(seconds: float) -> Time:
-    sec, nanosec = seconds_to_sec_nanosec(seconds)      # carries at the second boundary
-    return Time(sec=sec, nanosec=nanosec)
+from hexo_common.config_paths import config_file
+from hexo_common.joints import LEGS  # noqa: F401  (re-export)
+from hexo_common.node_main import run_node
+from hexo_common.qos import sensor_stream as sensor_qos  # noqa: F401  (re-export)
+from hexo_common.timeconv import to_sec, to_stamp  # noqa: F401  (re-export)
 
 
 def now_sec(node) -> float:
@@ -36,9 +21,8 @@ def now_sec(node) -> float:
 
 
 def installed_config(package: str, name: str) -> str:
-    """Path of a file of the top-level config/ folder as installed in share/<package>/config."""
-    from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory(package), "config", name)
+    """Path of config file `name` of `package` (hexo_common.config_paths.config_file's rule)."""
+    return str(config_file(package, name))
 
 
 def diagnostic(node, name: str, level, message: str, values: dict) -> DiagnosticArray:
@@ -54,26 +38,5 @@ def diagnostic(node, name: str, level, message: str, values: dict) -> Diagnostic
 
 
 def spin_node(factory, args=None) -> int:
-    """Create the node, spin until Ctrl-C/SIGTERM, then call its `close()` if any. Returns exit code.
-
-    SIGTERM is turned into a clean shutdown so persisted state and files are finalised."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = factory()
-    except (ValueError, OSError) as err:
-        print(f"[error] {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        close = getattr(node, "close", None)
-        if close:
-            close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """hexo_common.node_main.run_node under its old name (startup errors prefixed `[node]`)."""
+    return run_node(factory, args, name="node")

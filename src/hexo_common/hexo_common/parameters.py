@@ -1,0 +1,247 @@
+"""Node parameters described once, next to their defaults: specs, validation, params-file checks.
+
+A `Param` is one ROS 2 parameter: name, default, description, unit, inclusive range, choices, and
+whether a change at run time is allowed (`runtime=True`; everything else is read-only: limits,
+topics, model/key files, rates, anything a node builds its state from). Its default is written
+exactly once: either literally in a node's table, or taken from a config dataclass of the core
+(`Param.of(Config, "field")`, or `params_of(Config)` for every field that carries `ros_param(...)`
+metadata). ROS-free: `ros_parameters.declare_parameters` declares them on a node.
+
+    @dataclasses.dataclass
+    class AdapterConfig:
+        iterations_per_cycle: int = dataclasses.field(default=20, metadata=ros_param(
+            "PI^BB iterations per heel strike", low=1, high=1000))
+
+    PARAMS = params_of(AdapterConfig) + [Param("model_file", "", "ProMP model (required)", file=True)]
+
+Types follow the default: bool, int, float (an int value is accepted and converted), str. A
+dataclass field whose default is None takes `none_value=` (the ROS value that means None, e.g.
+body_weight 0.0 = calibrate); `to_config` maps it back.
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+
+META_KEY = "hexo_param"
+_NO_NONE = object()
+
+
+class ParameterError(ValueError):
+    """A parameter value that is refused; the message names the parameter and the reason."""
+
+
+def ros_param(description: str, *, unit: str = "", low=None, high=None, choices: Sequence[str] = (),
+              runtime: bool = False, name: Optional[str] = None, none_value: Any = _NO_NONE) -> dict:
+    """Field metadata for `dataclasses.field(metadata=ros_param(...))`: the parameter's description,
+    unit, inclusive range [low, high], allowed string values, whether it may change at run time,
+    its ROS name when it differs from the field's, and the ROS value that stands for a None default."""
+    return {META_KEY: dict(description=description, unit=unit, low=low, high=high, choices=tuple(choices),
+                           runtime=runtime, name=name, none_value=none_value)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One parameter. `low`/`high` inclusive (numbers only); `choices` for strings; `runtime` False
+    = read-only (declared read_only, every set refused); `field` = the config dataclass field it
+    fills (default: the name); `none_value` = the ROS value standing for None in the config."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: Any = None
+    high: Any = None
+    choices: tuple = ()
+    runtime: bool = False
+    field: Optional[str] = None
+    none_value: Any = _NO_NONE
+
+    def __post_init__(self):
+        if isinstance(self.default, (list, tuple, dict)) or self.default is None:
+            raise TypeError(f"parameter {self.name}: unsupported default {self.default!r} "
+                            "(bool, int, float or str; a None default needs none_value=)")
+        if self.kind == "str" and (self.low is not None or self.high is not None):
+            raise TypeError(f"parameter {self.name}: a range needs a number")
+        if self.choices and self.kind != "str":
+            raise TypeError(f"parameter {self.name}: choices need a string parameter")
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ValueError(f"parameter {self.name}: range [{self.low}, {self.high}] is empty")
+        problem = self.problem(self.default)
+        if problem:
+            raise ValueError(f"default of {problem}")
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def of(cls, owner, attr: str, *, name: Optional[str] = None, description: Optional[str] = None,
+           **spec) -> "Param":
+        """The parameter of `owner.attr` with its default taken from there: `owner` is a dataclass
+        (field `attr`, its `ros_param` metadata merged under the keyword arguments) or a callable
+        (keyword argument `attr` of its signature, e.g. a core class's __init__). Raises TypeError
+        when `attr` has no default there."""
+        meta: dict = {}
+        if dataclasses.is_dataclass(owner):
+            fields = {f.name: f for f in dataclasses.fields(owner)}
+            if attr not in fields:
+                raise TypeError(f"{owner.__name__} has no field {attr!r}")
+            f = fields[attr]
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                raise TypeError(f"{owner.__name__}.{attr} has no default")
+            meta = dict(f.metadata.get(META_KEY, {}))
+        else:
+            sig = inspect.signature(owner)
+            if attr not in sig.parameters or sig.parameters[attr].default is inspect.Parameter.empty:
+                raise TypeError(f"{getattr(owner, '__name__', owner)} has no keyword argument {attr!r} with a default")
+            default = sig.parameters[attr].default
+        meta.update(spec)
+        if description is not None:
+            meta["description"] = description
+        ros_name = name or meta.pop("name", None) or attr
+        meta.pop("name", None)
+        none_value = meta.pop("none_value", _NO_NONE)
+        if default is None:
+            if none_value is _NO_NONE:
+                raise TypeError(f"{attr}: a None default needs none_value= (the ROS value meaning None)")
+            default = none_value
+        if "description" not in meta or not meta["description"]:
+            raise TypeError(f"parameter {ros_name}: no description")
+        return cls(ros_name, default, field=attr, none_value=none_value, **meta)
+
+    # ---------------------------------------------------------------- typing and checks
+    @property
+    def kind(self) -> str:
+        """'bool', 'int', 'float' or 'str' (from the default's type)."""
+        for t, k in ((bool, "bool"), (int, "int"), (float, "float"), (str, "str")):
+            if isinstance(self.default, t):
+                return k
+        raise TypeError(f"parameter {self.name}: unsupported type {type(self.default).__name__}")
+
+    def problem(self, value) -> Optional[str]:
+        """None when `value` is acceptable, else '<name>: <reason>' (type, finiteness, range, choice)."""
+        k = self.kind
+        if k == "bool":
+            ok = isinstance(value, bool)
+        elif k == "int":
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif k == "float":
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            return f"{self.name}: expected {'a number' if k == 'float' else 'an integer' if k == 'int' else 'a ' + k}" \
+                   f", got {type(value).__name__} {value!r}"
+        if k == "float" and not math.isfinite(value):
+            return f"{self.name}: must be finite, got {value!r}"
+        unit = f" {self.unit}" if self.unit else ""
+        if self.low is not None and value < self.low:
+            return f"{self.name}: {value!r}{unit} is below the allowed range [{self.low}, {self.high}]{unit}"
+        if self.high is not None and value > self.high:
+            return f"{self.name}: {value!r}{unit} is above the allowed range [{self.low}, {self.high}]{unit}"
+        if self.choices and value not in self.choices:
+            return f"{self.name}: {value!r} is not one of {', '.join(map(repr, self.choices))}"
+        return None
+
+    def check(self, value):
+        """`value` converted to the parameter's type (int -> float for a float); raises
+        ParameterError naming the parameter otherwise."""
+        problem = self.problem(value)
+        if problem:
+            raise ParameterError(f"parameter {problem}")
+        return float(value) if self.kind == "float" else value
+
+    def to_config(self, value):
+        """The config dataclass's value of ROS value `value` (none_value -> None)."""
+        if self.none_value is not _NO_NONE and value == self.none_value:
+            return None
+        return value
+
+    @property
+    def read_only(self) -> bool:
+        return not self.runtime
+
+    def summary(self) -> str:
+        """One line for docs and `--help`: name (default unit, range): description."""
+        rng = f", [{self.low}, {self.high}]" if self.low is not None or self.high is not None else ""
+        ch = f", one of {'|'.join(self.choices)}" if self.choices else ""
+        unit = f" {self.unit}" if self.unit else ""
+        rw = "" if self.read_only else ", settable at run time"
+        return f"{self.name} ({self.default!r}{unit}{rng}{ch}{rw}): {self.description}"
+
+
+def params_of(config_cls, *, exclude: Iterable[str] = (), prefix: str = "") -> list[Param]:
+    """A Param for every field of dataclass `config_cls` that carries `ros_param` metadata (minus
+    `exclude`), named `prefix + (metadata name or field name)`."""
+    out = []
+    for f in dataclasses.fields(config_cls):
+        if META_KEY in f.metadata and f.name not in exclude:
+            p = Param.of(config_cls, f.name)
+            out.append(dataclasses.replace(p, name=prefix + p.name) if prefix else p)
+    return out
+
+
+class ParamTable:
+    """The parameters of one node, by name (each declared once; duplicates refused)."""
+
+    def __init__(self, params: Iterable[Param]):
+        self.by_name: dict[str, Param] = {}
+        for p in params:
+            if p.name in self.by_name:
+                raise ValueError(f"parameter {p.name} listed twice")
+            self.by_name[p.name] = p
+
+    def __iter__(self):
+        return iter(self.by_name.values())
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.by_name
+
+    def __getitem__(self, name: str) -> Param:
+        return self.by_name[name]
+
+    def defaults(self) -> dict:
+        return {n: p.default for n, p in self.by_name.items()}
+
+    def check_values(self, values: Mapping[str, Any], *, where: str = "") -> list[str]:
+        """Every problem of `values` (e.g. a node's section of a params file) against the table:
+        unknown names, wrong types, out-of-range values. Empty list = all good."""
+        out = []
+        for name, value in values.items():
+            if name not in self.by_name:
+                out.append(f"{where}{name}: not a parameter of this node")
+                continue
+            problem = self.by_name[name].problem(value)
+            if problem:
+                out.append(where + problem)
+        return out
+
+    def to_config(self, config_cls, values: Mapping[str, Any], **extra):
+        """An instance of dataclass `config_cls` from the values of the table's params whose
+        `field` (or name) is a field of it, plus `extra` keyword arguments."""
+        names = {f.name for f in dataclasses.fields(config_cls) if f.init}
+        kwargs = {}
+        for n, p in self.by_name.items():
+            fld = p.field or n
+            if fld in names and n in values:
+                kwargs[fld] = p.to_config(values[n])
+        kwargs.update(extra)
+        return config_cls(**kwargs)
+
+
+def flatten(mapping: Mapping, prefix: str = "") -> dict:
+    """A params-file section as flat dotted names ({'torque': {'reuse': 12}} -> {'torque.reuse': 12})."""
+    out = {}
+    for k, v in mapping.items():
+        if isinstance(v, Mapping):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+Validator = Callable[[dict], Optional[str]]
