@@ -20,6 +20,7 @@ import random
 import statistics
 import threading
 import time
+from typing import Any
 
 import can
 
@@ -45,11 +46,12 @@ class _NullSink:
 
 def _random_values(proto: Protocol, name: str, rng: random.Random) -> dict:
     spec = proto.spec(name)
-    vals = {}
+    vals: dict[str, float] = {}
     for s in spec.message.signals:
         if s.name in (proto.mapping.counter_signal, proto.mapping.checksum_signal):
             continue
         lo, hi = s.minimum, s.maximum
+        assert lo is not None and hi is not None, f"{name}.{s.name}: the DBC gives no range"
         if s.choices:
             vals[s.name] = rng.choice(sorted(s.choices))
         else:
@@ -145,6 +147,7 @@ def bench_latency(proto: Protocol, seconds: float, sink, interface: str = "virtu
     th.start()
     sink.record = True
     period = proto.cycle_time(proto.mapping.joints[0].encoder.frame)
+    assert period is not None, "the encoder frame needs a DBC cycle time"
     deadline = time.monotonic()
     end = deadline + seconds
     while deadline < end:
@@ -183,7 +186,8 @@ def main(argv=None) -> int:
     rate = bench_decode(proto, frames)
     print(f"decode (BridgeCore.handle, null sink):   {rate:10.0f} frames/s  (target >= 24000: "
           f"{'PASS' if rate >= 24000 else 'BELOW'})")
-    node = None
+    node: Any = None  # an rclpy Node given what RosSink asks of CanBridgeNode
+    sink: Any
     if args.ros:
         import rclpy
 
@@ -191,11 +195,11 @@ def main(argv=None) -> int:
 
         rclpy.init()
         node = rclpy.create_node("can_bench")
-        from .bridge_node import _time_msg
-        node.stamp = node.node_time_msg = _time_msg          # what RosSink asks of CanBridgeNode
+        from hexo_common.timeconv import to_stamp
+        node.stamp = node.node_time_msg = to_stamp          # what RosSink asks of CanBridgeNode
         node.now_s = lambda: node.get_clock().now().nanoseconds * 1e-9
         node.topic = lambda p, d: d
-        ros_sink = RosSink(node, proto)
+        ros_sink: Any = RosSink(node, proto)  # + the latency recorder below
         rate, n, drops = bench_recv_decode(proto, frames, ros_sink, args.interface, args.channel)
         print(f"{args.interface} recv + decode + ROS publish: {rate:10.0f} frames/s ({n} frames, {drops} kernel drops)")
 

@@ -107,8 +107,9 @@ class BusIO:
             self._failed(f"cannot open {self.interface}:{self.channel}: {exc}", "open")
             return False
         sock = None
-        if self.interface == "socketcan" and isinstance(getattr(bus, "socket", None), socket.socket):
-            sock = bus.socket
+        bus_socket = getattr(bus, "socket", None)  # SocketcanBus has one; BusABC does not declare it
+        if self.interface == "socketcan" and isinstance(bus_socket, socket.socket):
+            sock = bus_socket
             self._size_buffer(sock)
             try:
                 sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)

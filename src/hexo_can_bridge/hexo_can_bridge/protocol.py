@@ -114,7 +114,7 @@ class FrameSpec:
     cycle_time_s: float | None  # GenMsgCycleTime, None for frames without one
     senders: tuple[str, ...]
     send_type: str  # GenMsgSendType: "Cyclic" frames are expected every cycle, others only while active
-    message: object  # cantools Message
+    message: cantools.database.can.Message
     ranges: tuple[tuple[str, float, float], ...]  # (signal, lo, hi) with half-LSB tolerance
     has_counter: bool
     crc_byte: int | None  # payload byte index of the checksum signal
@@ -123,14 +123,14 @@ class FrameSpec:
 @dataclasses.dataclass(frozen=True)
 class Decoded:
     name: str
-    values: dict  # physical values, DBC units
+    values: dict[str, float]  # physical values, DBC units
     counter: int | None
 
 
 class Protocol:
     """Codec for one DBC + mapping pair. Thread-compatible: only `encode`'s counters are state."""
 
-    def __init__(self, db, mapping: Mapping, dbc_path: str = "<dbc>"):
+    def __init__(self, db, mapping: Mapping, dbc_path: str | os.PathLike = "<dbc>"):
         self.db = db
         self.mapping = mapping
         self.dbc_path = str(dbc_path)
@@ -213,6 +213,8 @@ class Protocol:
     def signal_range(self, frame: str, signal: str) -> tuple[float, float]:
         """(minimum, maximum) of a signal as written in the DBC."""
         s = self.spec(frame).message.get_signal_by_name(signal)
+        if s.minimum is None or s.maximum is None:  # cantools: None when the DBC gives none
+            raise MappingError(f"{self.dbc_path}: {frame}.{signal} has no [minimum|maximum] range")
         return s.minimum, s.maximum
 
     def signal_scale(self, frame: str, signal: str) -> float:
@@ -265,7 +267,10 @@ class Protocol:
         if len(data) != spec.length:
             raise DlcError(f"{spec.name} (0x{frame_id:X}): DLC {len(data)}, DBC says {spec.length}")
         try:
-            values = spec.message.decode(data, decode_choices=False, scaling=True)
+            # cantools annotates decode() with the union of all its modes (containers, choice names);
+            # without decode_choices/decode_containers it returns {signal: number}, and takes a bytearray.
+            values: dict[str, float] = spec.message.decode(  # type: ignore[assignment]
+                data, decode_choices=False, scaling=True)  # type: ignore[arg-type]
         except Exception as exc:
             raise FrameError(f"{spec.name} (0x{frame_id:X}): {exc}") from exc
         for sig, lo, hi in spec.ranges:
@@ -333,5 +338,5 @@ class Protocol:
 
     def choice_name(self, frame: str, signal: str, value: int) -> str:
         sig = self.spec(frame).message.get_signal_by_name(signal)
-        label = (sig.choices or {}).get(int(value))
+        label = sig.choices.get(int(value)) if sig.choices else None
         return str(label) if label is not None else str(int(value))

@@ -60,7 +60,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from hexo_common.envelope import MotionEnvelope
+from hexo_common.envelope import EnvelopeStep, MotionEnvelope
 from hexo_common.joint_limits import JointLimits
 
 from .protocol import EncodeError, Protocol
@@ -97,10 +97,10 @@ class SensorTracker:
         self.timeout = float(timeout)
         self.frozen_repeats = int(frozen_repeats)
         n = len(self.joint_names)
-        self.last_fresh = {(j, k): None for j in range(n) for k in KINDS}
-        self.last_counter = {(j, k): None for j in range(n) for k in KINDS}
+        self.last_fresh: dict[tuple[int, str], float | None] = {(j, k): None for j in range(n) for k in KINDS}
+        self.last_counter: dict[tuple[int, str], int | None] = {(j, k): None for j in range(n) for k in KINDS}
         self.repeat_run = {(j, k): 0 for j in range(n) for k in KINDS}
-        self.position: list = [None] * n
+        self.position: list[float | None] = [None] * n
 
     def on_frame(self, joint: int, kind: str, counter: int | None, now: float, position: float | None = None) -> None:
         key = (joint, kind)
@@ -142,7 +142,8 @@ class CommandWatchdog:
     """Reference -> envelope -> command frames, interlocks, latched safe stop. Thread-safe."""
 
     def __init__(self, protocol: Protocol, send: Callable[[int, bytes], bool], limits: JointLimits,
-                 timeout: float = 0.1, clock=time.monotonic, log: Callable[[str, str], None] | None = None, *,
+                 timeout: float = 0.1, clock: Callable[[], float] = time.monotonic,
+                 log: Callable[[str, str], None] | None = None, *,
                  command_period: float | None = None, sensor_timeout: float = 0.01, frozen_repeats: int = 3,
                  tracking_error_max: float = 0.5, tracking_error_time: float = 0.2,
                  reference_max_age: float = 0.1, reference_future_tolerance: float = 0.05,
@@ -188,20 +189,22 @@ class CommandWatchdog:
         self.state = SAFE_STOP
         self.safe_stop_reason = "STARTUP"
         self.safe_stop_text = "started: waiting for an operator reset"
-        self._ref = None  # (positions, velocities, mode, stamp) in mapping joint order
-        self._last_valid = None
-        self._last_invalid = None
+        # (positions, velocities, mode, stamp) in mapping joint order
+        self._ref: tuple[list[float], list[float], int, float] | None = None
+        self._last_valid: float | None = None
+        self._last_invalid: float | None = None
         self._last_invalid_reason = ""
         self._last_ss_sent = -math.inf
-        self._last_tick = None
-        self._last_cmd_tick = None
-        self._track_since = None
+        self._last_tick: float | None = None
+        self._last_cmd_tick: float | None = None
+        self._track_since: float | None = None
         # The ARM's mode (EXO_STATUS): the drives follow the commanded position only in a tracking
         # mode (ASSIST). In ZERO_FORCE they apply no position control, the joint follows the
         # wearer, and a commanded-vs-measured error is no fault. None = no status frame yet
         # (checked, the conservative choice).
         self.drives_tracking: bool | None = None
-        self.last_command = None  # (positions, velocities) of the last frames sent
+        # (positions, velocities) of the last frames sent
+        self.last_command: tuple[np.ndarray, np.ndarray] | None = None
         # counters (all keyed by a bounded set of reasons)
         self.valid_count = 0
         self.invalid: collections.Counter = collections.Counter()
@@ -396,13 +399,14 @@ class CommandWatchdog:
             self.on_commands(now, self.joint_names, step.position, step.velocity, mode, step.limited)
         return self.state
 
-    def _command_frames(self, now: float):
+    def _command_frames(self, now: float) -> tuple[list[tuple[int, bytes]], EnvelopeStep, int] | None:
         """Envelope step + encoded frames. Lock held. None (and a safe stop) if encoding fails."""
+        assert self._ref is not None  # ACTIVE and no reference problem: a valid reference was stored
         pos, vel, mode, stamp = self._ref
         age = min(max(now - stamp, -self.reference_future_tolerance), self.reference_max_age)
         vel_a = np.asarray(vel, dtype=float)
         target = np.asarray(pos, dtype=float) + vel_a * age
-        step = self.envelope.step(target, vel_a)
+        step = self.envelope.step(target, vel_a)  # type: ignore[arg-type]  # envelope: Sequence[float], takes arrays
         payloads = []
         try:
             for name, p, v in zip(self.joint_names, step.position, step.velocity):
@@ -467,8 +471,9 @@ class CommandWatchdog:
                 text = "operator reset refused while a cause persists: " + "; ".join(causes)
                 self.log("reset_refused", text)
                 return False, text
+            assert meas is not None  # None adds a cause above
             previous = self.safe_stop_reason
-            self.envelope.reset(meas)
+            self.envelope.reset(meas)  # type: ignore[arg-type]  # envelope: Sequence[float], takes arrays
             self.state = ACTIVE
             self.safe_stop_reason, self.safe_stop_text = "", ""
             self._track_since = None
