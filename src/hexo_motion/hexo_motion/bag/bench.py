@@ -165,14 +165,21 @@ def bench_player(out: pathlib.Path, seconds: float = 2.0, hz: float = 500.0) -> 
             w.write_message("/timing", JointState(name=["j"], position=[float(i)]), t)
     for rate in (1.0, 10.0):
         node = rclpy.create_node("hexo_bag_bench_listener")
-        arrivals = {}
-        node.create_subscription(JointState, "/timing",
-                                 lambda m: arrivals.setdefault(int(m.position[0]), time.monotonic()),
-                                 QoSProfile(depth=1000))
+        arrivals: dict[int, float] = {}
+
+        def on_timing(m: JointState) -> None:
+            arrivals.setdefault(int(m.position[0]), time.monotonic())
+
+        node.create_subscription(JointState, "/timing", on_timing, QoSProfile(depth=1000))
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         running = [True]
-        spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: running[0], False)])
+
+        def spin_until_stopped() -> None:
+            while running[0]:
+                ex.spin_once(timeout_sec=0.05)
+
+        spin = threading.Thread(target=spin_until_stopped)
         spin.start()
         proc = subprocess.run([sys.executable, "-m", "hexo_motion.nodes.player_node", str(bag),
                                "--rate", str(rate), "--delay", "0.3", "--wait-for-subscribers", "30",

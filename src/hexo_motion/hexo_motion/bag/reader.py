@@ -19,7 +19,10 @@ import pathlib
 import re
 import struct
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator
+from typing import TYPE_CHECKING, Iterable, Iterator
+
+if TYPE_CHECKING:
+    from mcap.records import McapRecord
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_LIMIT = 4 * 2**30
@@ -71,7 +74,7 @@ def _file_index(path: pathlib.Path) -> tuple:
 def message_class(type_name: str):
     """The Python class of a ROS message type, or None when it is not importable here."""
     try:
-        from rosidl_runtime_py.utilities import get_message  # type: ignore
+        from rosidl_runtime_py.utilities import get_message
     except ImportError:
         get_message = None
     parts = type_name.split("/")
@@ -161,6 +164,7 @@ class BagReader:
 
     def _summary(self, path: pathlib.Path):
         """(channels, schemas, statistics) from the summary, else from a scan of what is readable."""
+        from mcap import records as rec
         from mcap.reader import make_reader
 
         try:
@@ -170,13 +174,13 @@ class BagReader:
                 return summary.channels, summary.schemas, summary.statistics
         except Exception:
             pass
-        channels, schemas = {}, {}
+        channels: dict[int, rec.Channel] = {}
+        schemas: dict[int, rec.Schema] = {}
         try:
             for _offset, record in _walk(path, lambda: 0):
-                kind = type(record).__name__
-                if kind == "Channel":
+                if isinstance(record, rec.Channel):
                     channels[record.id] = record
-                elif kind == "Schema":
+                elif isinstance(record, rec.Schema):
                     schemas[record.id] = record
         except BagReadError as exc:
             self.scan_errors.append(exc)
@@ -187,6 +191,8 @@ class BagReader:
     def messages(self, topics: Iterable[str] | None = None, start_time: int | None = None,
                  end_time: int | None = None) -> Iterator[BagMessage]:
         """Messages in file order; raises BagReadError where a file breaks (after its good part)."""
+        from mcap import records as rec
+
         wanted = set(topics) if topics is not None else None
         total = 0
         for path in self.files:
@@ -197,8 +203,8 @@ class BagReader:
             schemas: dict[int, str] = {}
             count = [total]
             for offset, record in _walk(path, lambda: count[0]):
-                kind = type(record).__name__
-                if kind == "Message":
+                if isinstance(record, rec.Message):
+                    topic: str | None
                     topic, type_name = channels.get(record.channel_id, (None, ""))
                     if topic is None:
                         raise BagReadError("corrupt", path, offset,
@@ -212,9 +218,9 @@ class BagReader:
                     count[0] += 1
                     yield BagMessage(topic, type_name, record.log_time, record.publish_time,
                                      record.sequence, bytes(record.data), path, offset)
-                elif kind == "Schema":
+                elif isinstance(record, rec.Schema):
                     schemas[record.id] = record.name
-                elif kind == "Channel":
+                elif isinstance(record, rec.Channel):
                     channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
             total = count[0]
 
@@ -238,7 +244,7 @@ class BagReader:
             yield message, self.deserialize(message)
 
 
-def _walk(path: pathlib.Path, messages_read) -> Iterator[tuple[int, object]]:
+def _walk(path: pathlib.Path, messages_read) -> Iterator[tuple[int, McapRecord]]:
     """(offset, record) for every record of one MCAP file, chunks expanded, in file order."""
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode

@@ -30,6 +30,10 @@ import os
 import pathlib
 import threading
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, BinaryIO
+
+if TYPE_CHECKING:
+    from mcap.writer import Writer
 
 from . import qos as qos_mod
 from . import yaml_cpp
@@ -65,11 +69,11 @@ class _FileEntry:
 class _Open:
     """The MCAP file being written and its schema/channel ids."""
 
-    stream: object
-    writer: object
+    stream: BinaryIO
+    writer: Writer
     entry: _FileEntry
-    schema_ids: dict = field(default_factory=dict)
-    channel_ids: dict = field(default_factory=dict)
+    schema_ids: dict[str, int] = field(default_factory=dict)
+    channel_ids: dict[str, int] = field(default_factory=dict)
 
 
 class Rosbag2McapWriter:
@@ -191,6 +195,7 @@ class Rosbag2McapWriter:
                 data = trim_payload(data, info.trim_class)
             if self._should_split(log_time_ns):
                 self._split()
+            assert self._open is not None  # a file is open until close()
             entry = self._open.entry
             self._open.writer.add_message(
                 channel_id=self._open.channel_ids[topic], log_time=log_time_ns, data=data,
@@ -293,6 +298,7 @@ class Rosbag2McapWriter:
 
     def _register(self, topic: _Topic):
         op = self._open
+        assert op is not None  # called with a file open
         if topic.type_name not in op.schema_ids:
             definition = message_definition(topic.type_name)
             op.schema_ids[topic.type_name] = op.writer.register_schema(
@@ -305,10 +311,12 @@ class Rosbag2McapWriter:
                       "topic_type_hash": topic.type_hash})
 
     def _write_metadata_record(self):
+        assert self._open is not None  # called with a file open
         self._open.writer.add_metadata("rosbag2", {
             "serialized_metadata": self.serialized_metadata(), "ROS_DISTRO": self.ros_distro})
 
     def _should_split(self, log_time_ns: int) -> bool:
+        assert self._open is not None  # called with a file open
         entry = self._open.entry
         if entry.message_count == 0:
             return False
@@ -322,6 +330,7 @@ class Rosbag2McapWriter:
 
     def _close_file(self):
         op = self._open
+        assert op is not None  # called with a file open
         self._write_metadata_record()
         op.writer.finish()
         op.stream.flush()
