@@ -70,6 +70,7 @@ def control_cost(theta, eps, basis_values, control_matrix=None, per_step: bool =
     ep = _split_joints(np.atleast_2d(np.asarray(eps, dtype=float)), n)  # (K, J, N)
     if ep.shape[1:] != th.shape:
         raise ValueError(f"eps joints/basis {ep.shape[1:]} do not match theta {th.shape}")
+    r: np.ndarray
     if control_matrix is None:
         r = np.eye(n)
         r_inv = r

@@ -33,6 +33,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from hexo_common.joints import LEGS
@@ -240,7 +241,7 @@ class GaitAdapter:
         (n, J_leg) Nm (used only by the black-box mode; may be None in tracking mode). Returns
         the outcome ("updated", or "refused" with the reason); never raises for bad data."""
         times = np.asarray(times, dtype=float)
-        base = dict(leg=leg, cycle_index=int(cycle_index), t_start=float(t_start), t_end=float(t_end),
+        base: dict[str, Any] = dict(leg=leg, cycle_index=int(cycle_index), t_start=float(t_start), t_end=float(t_end),
                     num_samples=int(times.size))
         try:
             if self.black_box:

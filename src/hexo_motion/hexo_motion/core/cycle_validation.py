@@ -48,7 +48,7 @@ class StrikeValidator:
     regime_tolerance: float = 0.2
     ratio_min_cycles: int = 3
     last_strike: Optional[float] = field(default=None, init=False)
-    _valid: deque = field(default=None, init=False, repr=False)
+    _valid: deque[float] = field(init=False, repr=False)  # set in __post_init__ (maxlen=history)
     _odd: list = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self):

@@ -46,15 +46,18 @@ def match_events(detected, reference, tolerance_s: float) -> EventMatch:
             for j in range(lo[i], hi[i]):
                 pairs.append((abs(ds[j] - r[i]), i, int(order_d[j])))
     pairs.sort()
-    used_r, used_d, mr, md = set(), set(), [], []
+    used_r: set[int] = set()
+    used_d: set[int] = set()
+    matched_r: list[int] = []
+    matched_d: list[int] = []
     for _, i, j in pairs:
         if i in used_r or j in used_d:
             continue
         used_r.add(i)
         used_d.add(j)
-        mr.append(i)
-        md.append(j)
-    mr, md = np.array(mr, dtype=int), np.array(md, dtype=int)
+        matched_r.append(i)
+        matched_d.append(j)
+    mr, md = np.array(matched_r, dtype=int), np.array(matched_d, dtype=int)
     order = np.argsort(mr)
     mr, md = mr[order], md[order]
     return EventMatch(d[md] - r[mr], mr, md,

@@ -69,7 +69,7 @@ class ForceEventDetector:
         self.validator = validator if validator is not None else StrikeValidator()
         self.peak_load_ratio = require_positive("peak_load_ratio", peak_load_ratio)
         self.min_body_weight = require_positive("min_body_weight", min_body_weight)
-        self._peaks = deque(maxlen=int(calibration_history))
+        self._peaks: deque[float] = deque(maxlen=int(calibration_history))
         self._running_max = 0.0
         self.in_contact = False
         self._prev: Optional[tuple[float, float]] = None
@@ -119,6 +119,7 @@ class ForceEventDetector:
             if load <= off:
                 self.in_contact = False
                 t_off = _crossing(prev, (t, load), off) if prev is not None else t
+                assert self._contact_start is not None  # set when the contact began
                 contact = t_off - self._contact_start
                 self._onset = None
                 self._prev = (t, load)
@@ -206,8 +207,9 @@ class GyroEventDetector:
         if strike_rule not in STRIKE_RULES:
             raise ValueError(f"strike_rule must be one of {STRIKE_RULES}, got {strike_rule!r}")
         self.strike_rule = strike_rule
-        self.validator = validator if validator is not None else StrikeValidator()
-        self._amplitudes = deque(maxlen=int(amplitude_history))
+        # (LegEventTracker swaps in its _NullValidator while the force detector is in charge)
+        self.validator: StrikeValidator | _NullValidator = validator if validator is not None else StrikeValidator()
+        self._amplitudes: deque[float] = deque(maxlen=int(amplitude_history))
         self._threshold = self.min_swing_rate
         self._buf: deque = deque()
         self._buf_sum = 0.0
@@ -254,6 +256,7 @@ class GyroEventDetector:
         if len(self._buf) > self._window:
             self._buf_sum -= self._buf.popleft()
         m = len(self._buf)
+        assert self._dt_est is not None  # the window is sized from it
         return t - 0.5 * (m - 1) * self._dt_est, self._buf_sum / m
 
     def update(self, t: float, rate: float) -> list[GaitEvent]:
@@ -374,6 +377,7 @@ class LegEventTracker:
         has_force = heel is not None and math.isfinite(float(heel)) and (
             forefoot is None or math.isfinite(float(forefoot)))
         if self.force is not None and has_force:
+            assert heel is not None  # has_force
             self._last_force_t = t
             force_events = self.force.update(t, heel, forefoot)
             if any(e.is_heel_strike for e in force_events):

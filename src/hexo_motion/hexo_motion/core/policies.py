@@ -64,6 +64,10 @@ class _LinearPolicy:
             raise ValueError(f"parameters must be ({self.num_params},) or (K, {self.num_params}), got {p.shape}")
         return p2
 
+    def rollouts(self, params) -> np.ndarray:
+        """(K, J, E) trajectories of K parameter vectors (each subclass's linear map)."""
+        raise NotImplementedError
+
     def trajectory(self, params) -> np.ndarray:
         """(J, E) trajectory of one parameter vector (a fresh array)."""
         return self.rollouts(np.asarray(params, dtype=float)[None, :]).copy()[0]
@@ -208,5 +212,6 @@ def run_adaptation(policy, task: TrackingTask, optimizer, num_updates: int, reco
             optimizer.tell(task.total_costs(traj))
         rmse[u + 1] = task.rmse(policy.trajectory(optimizer.mean))
         if record_means:
+            assert means is not None  # a list when record_means
             means.append(optimizer.mean.copy())
     return (rmse, np.array(means)) if record_means else rmse

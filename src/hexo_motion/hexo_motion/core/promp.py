@@ -283,6 +283,7 @@ class ProMP:
         sample_cov = centred.T @ centred / (M - 1) if M > 1 else np.zeros((J * N, J * N))
         if cov_shrinkage == "auto":
             cov_shrinkage = diagonal_shrinkage_intensity(weights)
+        assert not isinstance(cov_shrinkage, str)  # "auto" replaced; any other string refused above
         cov = (1.0 - cov_shrinkage) * sample_cov
         cov[np.diag_indices_from(cov)] = np.diag(sample_cov) + min_variance
         obs_noise = np.maximum(sq_residual / max(num_samples - M * N, 1), min_variance)

@@ -28,6 +28,7 @@ import math
 import os
 import pathlib
 import tempfile
+from typing import Callable, NoReturn
 
 import numpy as np
 
@@ -119,7 +120,7 @@ def _reject_constant(name):
 
 def from_dict(doc, source: str = "<model dict>") -> ProMP:
     """Validate a version-1 document and build the ProMP (see :func:`load`)."""
-    def fail(problem):
+    def fail(problem: str) -> NoReturn:
         raise ModelFileError(f"{source}: {problem}")
 
     if not isinstance(doc, dict):
@@ -190,7 +191,7 @@ def from_dict(doc, source: str = "<model dict>") -> ProMP:
         fail(str(exc))
 
 
-def _numbers(value, label, fail) -> np.ndarray:
+def _numbers(value, label: str, fail: Callable[[str], NoReturn]) -> np.ndarray:
     """A (nested) JSON list of numbers as a float array, refusing ragged lists and non-numbers."""
     def check(v):
         if isinstance(v, list):

@@ -31,6 +31,7 @@ counted in `counters`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -166,8 +167,8 @@ class ReferenceGenerator:
         for key in ("heel_strikes", "weights_adopted", "weights_rejected", "trust_projections",
                     "stale_holds", "limited_samples", "future_stamps", "clock_jumps", "invalid_phase"):
             self.counters.setdefault(key, 0)
-        self._last_position = None
-        self._last_velocity = None
+        self._last_position: np.ndarray | None = None
+        self._last_velocity: np.ndarray | None = None
         self._last_stamp = -np.inf
 
     # ----------------------------------------------------------------- inputs
@@ -253,7 +254,7 @@ class ReferenceGenerator:
         elif state.pending is not None and not state.adopted_this_cycle and state.phase <= self.adopt_window:
             adopt = True
         if adopt:
-            state.weights, state.pending = state.pending, None
+            state.weights, state.pending = cast(np.ndarray, state.pending), None  # adopt: pending was set
             state.version = state.pending_version
             state.adopted_this_cycle = True
             self.counters["weights_adopted"] += 1
@@ -272,9 +273,11 @@ class ReferenceGenerator:
     def _start_blend(self, state: _LegState) -> None:
         q, dq_dz, _ = self._raw(state, state.phase)
         # Where the last emitted reference would be now: continuity in time, not in samples.
-        last_v = self._last_velocity[state.joints]
+        # called once a sample was emitted (_last_position/_last_velocity set together)
+        last_v = cast(np.ndarray, self._last_velocity)[state.joints]
         gap = state.stamp - self._last_stamp
-        last_q = self._last_position[state.joints] + last_v * (max(0.0, gap) if np.isfinite(gap) else 0.0)
+        last_q = (cast(np.ndarray, self._last_position)[state.joints]
+                  + last_v * (max(0.0, gap) if np.isfinite(gap) else 0.0))
         state.blend_dq = last_q - q
         state.blend_dv = last_v / state.rate - dq_dz if state.rate > 0 else np.zeros_like(dq_dz)
         state.blend_z0 = state.phase
@@ -340,16 +343,18 @@ class ReferenceGenerator:
                 if s >= 1.0:
                     state.blend_dq = state.blend_dv = None
                 else:
-                    off = state.blend_dq + state.blend_dv * x
+                    # blend_dv is set and cleared with blend_dq
+                    off = state.blend_dq + cast(np.ndarray, state.blend_dv) * x
                     q = q + off * (1.0 - s)
-                    dq_dz = dq_dz + state.blend_dv * (1.0 - s) - off * ds / self.blend_phase
+                    dq_dz = dq_dz + cast(np.ndarray, state.blend_dv) * (1.0 - s) - off * ds / self.blend_phase
             pos[state.joints] = q
             vel[state.joints] = dq_dz * state.rate
             sig[state.joints] = sigma
+        # (type: ignore: hexo_common.envelope annotates Sequence[float]; it takes arrays, np.asarray)
         if not self.envelope.started:       # the first sample: where the ProMP is (a held leg: 0, clipped)
-            out = self.envelope.reset(np.where(np.isfinite(pos), pos, 0.0), vel)
+            out = self.envelope.reset(np.where(np.isfinite(pos), pos, 0.0), vel)  # type: ignore[arg-type]
         else:
-            out = self.envelope.step(pos, vel)
+            out = self.envelope.step(pos, vel)  # type: ignore[arg-type]
         limited = out.limited & np.isfinite(pos)            # a held joint is HOLD, not LIMITED
         # Velocity: the ProMP's own derivative where the envelope let the sample through, else the
         # envelope's (q_k - q_(k-1)) / period; both within +-velocity_max.

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -129,7 +130,9 @@ class TorqueCostAdapter:
             p = cost_probabilities(np.array([r.cost for r in self.rollouts]), "eliteness", h)
             self.mean = self.mean + p @ eps
         else:
-            local = np.stack([r.local for r in self.rollouts]).reshape(len(self.rollouts), -1)   # (R, J*N)
+            # per-basis credit: every rollout has its local costs (record_cycle, load_state_dict check)
+            local = np.stack(cast("list[np.ndarray]", [r.local for r in self.rollouts])
+                             ).reshape(len(self.rollouts), -1)   # (R, J*N)
             p = np.column_stack([cost_probabilities(local[:, d], "eliteness", h) for d in range(local.shape[1])])
             self.mean = self.mean + np.sum(p * eps, axis=0)
         # Decay toward the floor: d^2 Sigma + (1 - d^2) floor I stays >= floor once Sigma is.

@@ -11,6 +11,7 @@ offline evaluation (offline.evaluate uses it too).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -116,7 +117,7 @@ STATUS_GAP = 1.0
 PAUSE_PERIODS = 5.0
 
 
-def drive_episodes(t, off, reason, walk_end: float = math.inf, status_gap: float = STATUS_GAP) -> dict:
+def drive_episodes(t, off, reason, walk_end: float = math.inf, status_gap: float = STATUS_GAP) -> dict[str, Any]:
     """Safe stops and operator resets from a status stream (/hexo/status, sorted or not).
 
     ``off[i]`` is True when sample i says the drives are not commanded by the graph (the bridge's
@@ -142,7 +143,8 @@ def drive_episodes(t, off, reason, walk_end: float = math.inf, status_gap: float
         raise ValueError(f"status stream: {t.size} stamps, {off.size} states, {len(reason)} reasons")
     order = np.argsort(t, kind="stable")
     t, off, reason = t[order], off[order], [reason[i] for i in order]
-    out = {"enabled_at": None, "resets": 0, "stops": [], "after_walk": [], "status_gaps": 0, "intervals": []}
+    out: dict[str, Any] = {"enabled_at": None, "resets": 0, "stops": [], "after_walk": [], "status_gaps": 0,
+                           "intervals": []}
     if t.size == 0:
         out["intervals"].append((-math.inf, math.inf, "no status recorded"))
         return out
