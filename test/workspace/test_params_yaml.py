@@ -1,31 +1,46 @@
-"""config/hexo_motion.yaml only sets parameters the nodes declare (a renamed parameter would be
-silently ignored by rclpy otherwise)."""
+"""config/hexo_motion.yaml: only parameters the nodes declare (a renamed one would be silently
+ignored by rclpy), with values of the declared types and ranges, and no copy of a default."""
 import pathlib
-import re
 
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
-NODES = {"gait_phase": "gait_phase_node.py", "promp_generator": "promp_generator_node.py",
-         "pibb_adapter": "pibb_adapter_node.py"}
-
 # Nodes whose parameters come from a hexo_common.parameters table (module, attribute): their YAML
 # entries are checked against the declared types and ranges, not only the names.
 TABLES = {"gait_phase": ("hexo_motion.nodes.gait_phase_node", "PARAMS"),
-          "promp_generator": ("hexo_motion.nodes.promp_generator_node", "PARAMS")}
+          "promp_generator": ("hexo_motion.nodes.promp_generator_node", "PARAMS"),
+          "pibb_adapter": ("hexo_motion.nodes.pibb_adapter_node", "PARAMS")}
 
 
-def test_every_yaml_parameter_is_declared_by_its_node():
+def test_the_yaml_holds_no_copy_of_a_default():
+    """Each default exists once, in the code: a node section of the params file may only set
+    a value that differs from the node's declared default (else it is a copy that drifts)."""
+    import importlib
+
+    import pytest
+    pytest.importorskip("rclpy")
+    from hexo_common.parameters import flatten
+
     doc = yaml.safe_load((REPO / "config" / "hexo_motion.yaml").read_text())
-    for node, source in NODES.items():
-        params = doc[node]["ros__parameters"]
-        assert params, f"no parameters for {node}"
-        if node in TABLES:      # declared from a parameter table: names, types and ranges checked below
-            continue
-        text = (REPO / "src" / "hexo_motion" / "hexo_motion" / "nodes" / source).read_text()
-        declared = set(re.findall(r'\("([a-z_.]+)",', text))
-        unknown = sorted(set(params) - declared)
-        assert not unknown, f"{node}: config/hexo_motion.yaml sets undeclared parameters {unknown}"
+    copies = []
+    for node, (module, attr) in TABLES.items():
+        table = getattr(importlib.import_module(module), attr)
+        values = flatten((doc.get(node) or {}).get("ros__parameters") or {})
+        copies += [f"{node}: {n}" for n, v in values.items() if n in table.by_name and table.by_name[n].default == v]
+    assert not copies, f"config/hexo_motion.yaml repeats the defaults of {copies}"
+    assert set(doc) <= {"/**", *TABLES}, f"sections of nodes without a parameter table: {sorted(set(doc) - {'/**', *TABLES})}"
+
+
+def test_the_parameters_page_is_current():
+    """docs/parameters.md is generated from the tables (tools/parameters_doc.py --check)."""
+    import subprocess
+    import sys
+
+    import pytest
+    pytest.importorskip("rclpy")
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "parameters_doc.py"), "--check"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
 
 
 def test_yaml_values_fit_the_declared_types_and_ranges():
@@ -39,7 +54,8 @@ def test_yaml_values_fit_the_declared_types_and_ranges():
     problems = []
     for node, (module, attr) in TABLES.items():
         table = getattr(importlib.import_module(module), attr)
-        problems += table.check_values(flatten(doc[node]["ros__parameters"]), where=f"{node}: ")
+        problems += table.check_values(flatten((doc.get(node) or {}).get("ros__parameters") or {}),
+                                       where=f"{node}: ")
     assert not problems, "config/hexo_motion.yaml: " + "; ".join(problems)
 
 
@@ -57,8 +73,8 @@ def test_per_run_parameters_are_left_to_the_command_line():
     wildcard), so `--params-file hexo_motion.yaml -p model_file:=m.json` would silently keep
     the file's value: the per-run parameters must not be in the file."""
     doc = yaml.safe_load((REPO / "config" / "hexo_motion.yaml").read_text())
-    for node in NODES:
-        params = doc[node]["ros__parameters"]
+    for node, section in doc.items():
+        params = (section or {}).get("ros__parameters") or {}
         assert not {"model_file", "state_file"} & set(params), f"{node} sets a per-run parameter"
 
 
@@ -68,7 +84,7 @@ def test_a_node_takes_the_params_file_and_a_model_from_the_command_line(tmp_path
 
     import pytest
     pytest.importorskip("rclpy")
-    from hexo_live_model import training_model_file
+    from support.live_model import training_model_file
     from hexo_motion.demo.processes import NodeProcess, ros_env
 
     from hexo_common.signing import create_key_file

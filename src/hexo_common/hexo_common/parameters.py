@@ -245,3 +245,20 @@ def flatten(mapping: Mapping, prefix: str = "") -> dict:
 
 
 Validator = Callable[[dict], Optional[str]]
+
+
+def markdown_table(params: Iterable[Param]) -> str:
+    """The parameters as a markdown table: name, default, unit, range or choices, settable at run
+    time, description (what docs/parameters.md shows for each node)."""
+    lines = ["| parameter | default | unit | range | run time | description |", "|---|---|---|---|---|---|"]
+    for p in params:
+        if p.choices:
+            rng = " \\| ".join(p.choices)
+        elif p.low is not None or p.high is not None:
+            rng = f"[{'' if p.low is None else p.low}, {'' if p.high is None else p.high}]"
+        else:
+            rng = ""
+        default = f"`{p.default!r}`" if p.default != "" else "`''`"
+        text = p.description.replace("|", "\\|")
+        lines.append(f"| `{p.name}` | {default} | {p.unit} | {rng} | {'yes' if p.runtime else ''} | {text} |")
+    return "\n".join(lines)

@@ -44,6 +44,7 @@ from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
 from ..core.gait_event import HEEL_STRIKE
+from ..core.cycle_counter import CycleCounter, total_counts
 from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.gait_phase import GaitPhaseTracker, PhaseEstimator, PhaseState, StampGate, check_shoe_load
 from .input_guard import InputGuard, on_backward_jump
@@ -114,9 +115,8 @@ class GaitPhaseNode(Node):
         self.last_input = {leg: -math.inf for leg in LEGS}
         self.last_time = {leg: -math.inf for leg in LEGS}
         self.last_state = {leg: None for leg in LEGS}
-        self.cycle_index = {leg: 0 for leg in LEGS}
-        self.counters = {"heel_strikes": 0, "toe_offs": 0, "rejected_events": 0, "invalid_cycles": 0, "samples": 0,
-                         "time_jumps": 0}
+        self.cycles = {leg: CycleCounter() for leg in LEGS}      # kept across time-jump resets
+        self.counters = {"samples": 0, "time_jumps": 0}
         self.last_rejection = ""
         self.last_jump = ""
         self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos.SENSOR)
@@ -225,17 +225,8 @@ class GaitPhaseNode(Node):
         msg.accepted, msg.reason, msg.cycle_valid = bool(e.accepted), e.reason, bool(e.cycle_valid)
         msg.cycle_duration = float(e.cycle_duration) if math.isfinite(e.cycle_duration) else 0.0
         msg.source = e.source
-        if e.type == HEEL_STRIKE:
-            if e.accepted:
-                self.cycle_index[leg] += 1
-                self.counters["heel_strikes"] += 1
-                if not e.cycle_valid and self.cycle_index[leg] > 1:
-                    self.counters["invalid_cycles"] += 1
-            msg.cycle_index = self.cycle_index[leg]
-        else:
-            self.counters["toe_offs"] += int(e.accepted)
+        msg.cycle_index = self.cycles[leg].count(e)
         if not e.accepted:
-            self.counters["rejected_events"] += 1
             self.last_rejection = f"{leg} {e.type} at {e.time:.3f}: {e.reason}"
             self.get_logger().warn(f"rejected {self.last_rejection}", throttle_duration_sec=2.0)
         self.pub_event.publish(msg)
@@ -247,7 +238,7 @@ class GaitPhaseNode(Node):
         msg.phase = float(state.phase)
         msg.phase_rate = float(state.rate)
         msg.cycle_duration = float(state.cycle_duration)
-        msg.cycle_index = self.cycle_index[leg]
+        msg.cycle_index = self.cycles[leg].cycle_index
         msg.in_stance = bool(self.trackers[leg].events.force.in_contact) if self.trackers[leg].events.force else False
         msg.valid = bool(valid)
         msg.source = "gyro" if (self.trackers[leg].events.gyro is not None
@@ -255,10 +246,11 @@ class GaitPhaseNode(Node):
         self.pub_phase.publish(msg)
 
     def on_diagnostics(self) -> None:
-        level = DiagnosticStatus.WARN if (self.counters["rejected_events"] or self.guard.total
+        counts = total_counts(self.cycles.values())
+        level = DiagnosticStatus.WARN if (counts["rejected_events"] or self.guard.total
                                           or self.counters["time_jumps"]) else DiagnosticStatus.OK
         message = self.guard.last or self.last_rejection or "ok"
-        values = {**self.counters, "last_rejection": self.last_rejection, **self.guard.values(),
+        values = {**counts, **self.counters, "last_rejection": self.last_rejection, **self.guard.values(),
                   "last_time_jump": self.last_jump,
                   **{f"{leg}.cycle_duration": f"{t.phase.cycle_duration:.3f}" for leg, t in self.trackers.items()}}
         self.pub_diag.publish(diagnostic(self, "hexo_motion: gait_phase", level, message, values))

@@ -41,15 +41,20 @@ file stops the node with a clear error instead of silently restarting the adapta
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hexo_common import qos
+from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
+from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import sign_message, signer_from_node
 from hexo_common.signing import LINK_ADAPTER
+from hexo_common.timeconv import to_sec
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from hexo_msgs.msg import AdaptationReport, GaitEvent, ProMPWeights
@@ -58,49 +63,80 @@ from ..core import promp_io
 from ..core.cycle_adapter import COST_MODES, CycleOutcome, GaitAdapter
 from ..core.gait_phase import StampGate
 from ..core.online_adapter import AdapterConfig, SampleRejected, select_joint_sample
-from ..core.pibb import PIBBConfig
-from ..core.torque_adapter import TorqueAdapterConfig
+from ..core.torque_adapter import CREDITS, TorqueAdapterConfig
 from .input_guard import InputGuard, on_backward_jump
-from .ros_util import sensor_qos, diagnostic, now_sec, spin_node, to_sec
+from .ros_util import diagnostic, now_sec
 
-RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+_AC, _TC = AdapterConfig, TorqueAdapterConfig
+PARAMS = ParamTable([
+    Param("model_file", "", "ProMP model file written by hexo-learn (required)"),
+    Param("state_file", "", "persisted adaptation (atomic JSON), written after every update ('' = not persisted)"),
+    Param("resume", True, "restore the adaptation from state_file at start when it exists"),
+    Param("cost_mode", COST_MODES[0], "tracking (paper Eq. 13-14) or interaction_torque (black box)",
+          choices=COST_MODES),
+    Param("joint_states_topic", "/hexo/joint_states", "sensor_msgs/JointState in (effort = interaction torque)"),
+    Param("events_topic", "/hexo/gait_events", "hexo_msgs/GaitEvent in (accepted heel strikes close a cycle)"),
+    Param("weights_topic", "/hexo/promp_weights", "hexo_msgs/ProMPWeights out (signed)"),
+    Param("report_topic", "/hexo/adaptation", "hexo_msgs/AdaptationReport out"),
+    Param("num_rollouts", AdapterConfig().pibb.num_rollouts, "PI^BB rollouts K per iteration", low=2, high=10000),
+    Param.of(_AC, "num_steps", description="phase steps E a cycle is resampled to", low=2, high=10000),
+    Param.of(_AC, "iterations_per_cycle", description="PI^BB iterations per heel strike", low=1, high=1000),
+    Param.of(_AC, "exploration_scale", description="exploration covariance = this x the leg block of the "
+                                                    "learned ProMP covariance", low=1e-6, high=1e6),
+    Param.of(_AC, "target_memory", description="weight of earlier cycles in each update's target (0 = paper)",
+             low=0.0, high=0.999),
+    Param.of(_AC, "max_gap", unit="s", low=0.001, high=1.0,
+             description="a cycle with a longer gap between joint samples is refused"),
+    Param("seed", 0, "RNG seed of the exploration", low=0, high=2**31 - 1),
+    Param.of(_TC, "update_every", name="torque.update_every", low=2, high=1000,
+             description="black box: cycles (rollouts) between mean updates"),
+    Param.of(_TC, "reuse", name="torque.reuse", low=1, high=10000,
+             description="black box: most recent rollouts an update uses (>= torque.update_every)"),
+    Param.of(_TC, "credit", name="torque.credit", choices=CREDITS,
+             description="black box: per_basis (torque attributed to the basis active when it acted) or total"),
+    Param("future_tolerance", 0.05, "a stamp further ahead of the node clock is rejected (future_stamp)",
+          unit="s", low=0.0, high=10.0),
+    Param("max_age", 5.0, "a joint state older than this is rejected (stale_stamp)", unit="s",
+          low=0.001, high=3600.0),
+    Param("max_event_age", 5.0, "a heel strike older than this is rejected (stale_stamp)", unit="s",
+          low=0.001, high=3600.0),
+    Param("jump_back", 0.5, "a joint-state stamp this far behind the last is a time jump (reset)", unit="s",
+          low=0.0, high=3600.0),
+    Param.of(select_joint_sample, "max_position", unit="rad", low=0.0, high=100.0,
+             description="a joint state with |position| above this is rejected"),
+    Param.of(select_joint_sample, "max_effort", unit="Nm", low=0.0, high=1e5,
+             description="black box: a joint state with |effort| above this is rejected"),
+    Param.of(GaitAdapter, "max_pending", low=1, high=1000,
+             description="heel strikes a leg may queue while waiting for joint data (the oldest is dropped)"),
+])
+
+
+def _check_config(v: dict):
+    """The cross-parameter rules of the core's configs (their own checks), as one refusal reason."""
+    try:
+        _configs(v)
+    except ValueError as err:
+        return f"pibb_adapter parameters: {err}"
+    return None
+
+
+def _configs(v: dict) -> tuple[AdapterConfig, TorqueAdapterConfig]:
+    base = AdapterConfig()
+    return (AdapterConfig(num_steps=v["num_steps"], iterations_per_cycle=v["iterations_per_cycle"],
+                          exploration_scale=v["exploration_scale"], max_gap=v["max_gap"],
+                          target_memory=v["target_memory"],
+                          pibb=dataclasses.replace(base.pibb, num_rollouts=v["num_rollouts"])),
+            TorqueAdapterConfig(update_every=v["torque.update_every"], reuse=v["torque.reuse"],
+                                credit=v["torque.credit"]))
 
 
 class PibbAdapterNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("pibb_adapter", **node_kwargs)     # node_kwargs: context, parameter_overrides (tests)
-        p = self.declare_parameters("", [
-            ("model_file", ""),
-            ("state_file", ""),
-            ("resume", True),
-            ("cost_mode", "tracking"),
-            ("joint_states_topic", "/hexo/joint_states"),
-            ("events_topic", "/hexo/gait_events"),
-            ("weights_topic", "/hexo/promp_weights"),
-            ("report_topic", "/hexo/adaptation"),
-            ("num_rollouts", 50),
-            ("num_steps", 150),
-            ("iterations_per_cycle", 20),
-            ("exploration_scale", 4.0),
-            ("target_memory", 0.5),
-            ("seed", 0),
-            ("max_gap", 0.05),
-            ("torque.update_every", 4),
-            ("torque.reuse", 12),
-            ("torque.credit", "per_basis"),
-            ("future_tolerance", 0.05),
-            ("max_age", 5.0),
-            ("max_event_age", 5.0),
-            ("jump_back", 0.5),
-            ("max_position", 3.2),
-            ("max_effort", 500.0),
-            ("max_pending", 8),
-        ])
-        par = {x.name: x.value for x in p}
+        self.params = declare_parameters(self, PARAMS, validate=_check_config)
+        par = self.params.values
         if not par["model_file"]:
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
-        if par["cost_mode"] not in COST_MODES:
-            raise ValueError(f"cost_mode must be one of {list(COST_MODES)}, got {par['cost_mode']!r}")
         # The key first: without it nothing this node publishes would be accepted.
         self.signer = signer_from_node(self, LINK_ADAPTER)          # raises SigningKeyError (a ValueError)
         self.par = par
@@ -108,15 +144,9 @@ class PibbAdapterNode(Node):
         self.cost_mode = par["cost_mode"]
         self.state_file = par["state_file"]
         self.joints = list(self.model.joint_names)
-        config = AdapterConfig(num_steps=par["num_steps"], iterations_per_cycle=par["iterations_per_cycle"],
-                               exploration_scale=par["exploration_scale"], max_gap=par["max_gap"],
-                               target_memory=par["target_memory"],
-                               pibb=PIBBConfig(num_rollouts=par["num_rollouts"], exploration="adapt",
-                                               adaptation_rate=0.5, covariance_floor=1e-6))
+        config, torque = _configs(par)
         self.core = GaitAdapter(self.model, config, cost_mode=self.cost_mode, seed=int(par["seed"]),
-                                max_pending=int(par["max_pending"]),
-                                torque=TorqueAdapterConfig(update_every=par["torque.update_every"],
-                                                           reuse=par["torque.reuse"], credit=par["torque.credit"]))
+                                max_pending=int(par["max_pending"]), torque=torque)
         self.black_box = self.core.black_box
         self.resumed = False
         if self.state_file and par["resume"] and os.path.exists(self.state_file):
@@ -134,11 +164,12 @@ class PibbAdapterNode(Node):
         self.last_refusal = ""
         self.last_jump = ""
         self.version = sum(a.updates for a in self.core.tracking.values())
-        self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], RELIABLE)
-        self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], RELIABLE)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(JointState, par["joint_states_topic"], self.guard.wrap(self.on_joints), sensor_qos())
-        self.create_subscription(GaitEvent, par["events_topic"], self.guard.wrap(self.on_event), RELIABLE)
+        self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], qos.RELIABLE_DEEP)
+        self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], qos.RELIABLE_DEEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE_DEEP)
+        self.create_subscription(JointState, par["joint_states_topic"], self.guard.wrap(self.on_joints),
+                                 qos.sensor_stream())
+        self.create_subscription(GaitEvent, par["events_topic"], self.guard.wrap(self.on_event), qos.RELIABLE_DEEP)
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))
         self._jump_handle = on_backward_jump(self, self.guard.wrap(self.reset, "on_clock_jump"))
         self.get_logger().info(
@@ -276,4 +307,4 @@ class PibbAdapterNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(PibbAdapterNode, args))
+    raise SystemExit(run_node(PibbAdapterNode, args, name="pibb_adapter"))

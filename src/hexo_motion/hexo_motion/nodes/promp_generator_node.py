@@ -28,7 +28,6 @@ from __future__ import annotations
 import collections
 import time
 
-import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import JumpThreshold
@@ -45,11 +44,11 @@ from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_limits import declare_joint_limits
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
-from hexo_common.timeconv import to_sec
+from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
-from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator, SampleGrid
+from ..core.reference_generator import STATUS_HOLD, STATUS_LIMITED, ReferenceGenerator, SampleGrid, WeightsRejected
 from .ros_util import diagnostic
 
 _RG = ReferenceGenerator
@@ -83,13 +82,11 @@ class PrompGeneratorNode(Node):
             raise ValueError("parameter model_file is required (a ProMP model written by hexo-learn)")
         model = promp_io.load(p["model_file"])
         joints = list(model.joint_names)
-        no_leg = [j for j in joints if leg_of(j) is None]
-        if no_leg:
-            raise ValueError(f"model joints {no_leg}: cannot tell their leg (names must start with 'left' or 'right')")
+        joint_legs = {j: leg_of(j) for j in joints}        # raises ValueError for a joint without a leg
         limits = declare_joint_limits(self, joints, "hexo_motion")
         self.signer = signer_from_node(self, LINK_GENERATOR)
         self.verifier = verifier_from_node(self)
-        self.core = ReferenceGenerator(joints, {j: leg_of(j) for j in joints}, model.basis, model.mean_w,
+        self.core = ReferenceGenerator(joints, joint_legs, model.basis, model.mean_w,
                                        model.cov_w, limits, period=1.0 / p["rate"], trust_radius=p["trust_radius"],
                                        blend_phase=p["blend_phase"], stale_timeout=p["stale_timeout"],
                                        future_tolerance=p["future_tolerance"])
@@ -135,27 +132,13 @@ class PrompGeneratorNode(Node):
         if reason is not None:
             self._reject(f"weights_{reason}", f"weights v{msg.version} with a bad signature")
             return
-        n = self.core.basis.num_basis
-        names = list(msg.joint_names)
-        if msg.leg and msg.leg not in self.core.legs:
-            self._reject("weights_unknown_leg", f"weights for unknown leg {msg.leg!r}")
+        try:
+            results = self.core.set_named_weights(msg.leg, msg.joint_names, msg.mean, msg.num_basis,
+                                                  version=msg.version)
+        except WeightsRejected as why:
+            self._reject(why.reason, str(why))
             return
-        if len(set(names)) != len(names) or not set(names) <= set(self.joints):
-            self._reject("weights_joint_names", f"weights for joints {names}: model joints are {self.joints}")
-            return
-        if msg.num_basis != n or len(msg.mean) != len(names) * n:
-            self._reject("weights_size", f"weights of {len(msg.mean)} values for {len(names)} joints x "
-                                         f"{msg.num_basis} basis: the model has {n} basis per joint")
-            return
-        mean = np.asarray(msg.mean, dtype=float).reshape(len(names), n)
-        for leg in [msg.leg] if msg.leg else list(self.core.legs):
-            expected = [j for j in self.joints if leg_of(j) == leg]
-            if not set(expected) <= set(names):
-                self._reject("weights_joint_names", f"weights for the {leg} leg lack joints "
-                                                    f"{sorted(set(expected) - set(names))}")
-                return
-            rows = [names.index(j) for j in expected]
-            ok, why, dist = self.core.set_weights(leg, mean[rows].reshape(-1), version=msg.version)
+        for leg, ok, why, dist in results:
             if ok:
                 self.get_logger().info(f"weights v{msg.version} for {leg} leg: {why} (trust distance {dist:.2f})")
             else:
@@ -211,7 +194,8 @@ class PrompGeneratorNode(Node):
         traj.joint_names = self.joints
         for dt, pos, vel in zip(*preview):
             pt = JointTrajectoryPoint(positions=pos.tolist(), velocities=vel.tolist())
-            pt.time_from_start = Duration(sec=int(dt), nanosec=min(int(round((dt % 1.0) * 1e9)), 999_999_999))
+            sec, nanosec = seconds_to_sec_nanosec(float(dt))      # carries at the second boundary
+            pt.time_from_start = Duration(sec=sec, nanosec=nanosec)
             traj.points.append(pt)
         self.pub_preview.publish(traj)
 

@@ -2,27 +2,15 @@
 
 The shared vocabulary lives in hexo_common: QoS profiles (hexo_common.qos), time conversion
 (hexo_common.timeconv.to_sec / to_stamp), config files (hexo_common.config_paths.config_file), the
-node main (hexo_common.node_main.run_node) and parameters (hexo_common.parameters). The names below
-are re-exported from there for code that still imports them from here (not copies).
+node main (hexo_common.node_main.run_node) and parameters (hexo_common.parameters).
 """
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from hexo_common.config_paths import config_file
-from hexo_common.joints import LEGS  # noqa: F401  (re-export)
-from hexo_common.node_main import run_node
-from hexo_common.qos import sensor_stream as sensor_qos  # noqa: F401  (re-export)
-from hexo_common.timeconv import to_sec, to_stamp  # noqa: F401  (re-export)
-
 
 def now_sec(node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
-
-
-def installed_config(package: str, name: str) -> str:
-    """Path of config file `name` of `package` (hexo_common.config_paths.config_file's rule)."""
-    return str(config_file(package, name))
 
 
 def diagnostic(node, name: str, level, message: str, values: dict) -> DiagnosticArray:
@@ -36,7 +24,3 @@ def diagnostic(node, name: str, level, message: str, values: dict) -> Diagnostic
     arr.status = [status]
     return arr
 
-
-def spin_node(factory, args=None) -> int:
-    """hexo_common.node_main.run_node under its old name (startup errors prefixed `[node]`)."""
-    return run_node(factory, args, name="node")
