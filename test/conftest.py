@@ -4,7 +4,7 @@ import pathlib
 
 import pytest
 
-from hexo_test_data import GAIT_DATA  # noqa: E402  (test/ is on sys.path: this file's folder)
+from support.gait_data import GAIT_DATA  # noqa: E402  (test/ is on sys.path: this file's folder)
 
 # Never let a test's DDS participant use UDP (multicast discovery would leave the machine).
 os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"

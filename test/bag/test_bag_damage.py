@@ -5,7 +5,7 @@ package's own stream reader (chunk records and their contents), not from our rea
 """
 import pytest
 
-from bagtest_util import ros_or_skip
+from support.bags import ros_or_skip
 
 
 @pytest.fixture(scope="module")

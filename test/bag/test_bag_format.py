@@ -8,7 +8,7 @@ import pathlib
 
 import pytest
 
-from bagtest_util import ros_or_skip
+from support.bags import ros_or_skip
 
 SEP = "=" * 80
 

@@ -8,7 +8,7 @@ import pathlib
 
 import pytest
 
-from bagtest_util import assert_same, make_messages, ros_or_skip, to_plain
+from support.bags import assert_same, make_messages, ros_or_skip, to_plain
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def test_every_hexo_msgs_type_round_trips_through_both_readers(tmp_path):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from bagtest_util import hexo_message_types, random_message
+    from support.bags import hexo_message_types, random_message
     from hexo_motion.bag import Rosbag2McapWriter
     from hexo_motion.bag.reader import message_class
 

@@ -3,7 +3,7 @@ only ``serialized_metadata``, empty QoS and hash, as in a bag from rosbag2_stora
 and the ``fastwrite`` preset (no chunking: messages directly in the data section)."""
 import pytest
 
-from bagtest_util import ros_or_skip
+from support.bags import ros_or_skip
 
 
 def _foreign(path, chunked):

@@ -13,7 +13,8 @@ import subprocess
 
 import pytest
 
-from bagtest_util import Listener, node_cmd, ros_or_skip
+from support.bags import node_cmd, ros_or_skip
+from support.listener import Listener
 
 pytestmark = pytest.mark.ros
 
@@ -57,11 +58,11 @@ def _listen():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    return Listener("bag_test_listener", [
-        ("/play/js", JointState, QoSProfile(depth=100)),
-        ("/play/status", String, QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
-        ("/clock", Clock, QoSProfile(depth=100)),
-    ])
+    return Listener({
+        "/play/js": (JointState, QoSProfile(depth=100)),
+        "/play/status": (String, QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
+        "/clock": (Clock, QoSProfile(depth=100)),
+    }, name="bag_test_listener")
 
 
 WAIT = ("--delay", "0.3", "--wait-for-subscribers", "30")  # start once the listener matched
@@ -89,10 +90,10 @@ def test_plays_everything_in_order_with_timing_scaled_by_rate_and_clock(bag):
         try:
             proc = subprocess.Popen(node_cmd("player_node", str(path), *WAIT, "--rate", rate),
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            listener.wait_for(lambda: len(listener.of("/play/js")) > 0, timeout=20)
+            listener.wait_for(lambda: len(listener.get("/play/js")) > 0, timeout=20)
             watch()
             _out, err = proc.communicate(timeout=60)
-            listener.wait_for(lambda: len(listener.of("/play/js")) >= N_JS, timeout=5)
+            listener.wait_for(lambda: len(listener.get("/play/js")) >= N_JS, timeout=5)
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -100,11 +101,11 @@ def test_plays_everything_in_order_with_timing_scaled_by_rate_and_clock(bag):
         # The recorded offer (transient_local) is what the player offers again.
         assert [p.qos_profile.durability.name for p in offered] == ["TRANSIENT_LOCAL"]
         assert proc.returncode == 0, err
-        js = listener.of("/play/js")
+        js = listener.get("/play/js")
         assert [m.position[0] for _, m in js] == [e[2].position[0] for e in events if e[1] == "/play/js"]
-        assert [m.data for _, m in listener.of("/play/status")] == [f"s{i}" for i in range(N_ST)]
+        assert [m.data for _, m in listener.get("/play/status")] == [f"s{i}" for i in range(N_ST)]
         spans[rate] = _span([t for t, _ in js])
-        clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.of("/clock")]
+        clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in listener.get("/clock")]
         assert len(clock) >= 5
         assert clock == sorted(clock)
         assert T0 <= clock[0] and clock[-1] <= T0 + (N_JS - 1) * JS_STEP + 10**9
@@ -124,8 +125,8 @@ def test_start_offset_and_topic_filter(bag):
         listener.close()
     assert proc.returncode == 0, proc.stderr
     expected = [e[2].position[0] for e in events if e[1] == "/play/js" and e[0] >= T0 + 500_000_000]
-    assert [m.position[0] for _, m in listener.of("/play/js")] == expected
-    assert listener.of("/play/status") == []
+    assert [m.position[0] for _, m in listener.get("/play/js")] == expected
+    assert listener.get("/play/status") == []
 
 
 def test_truncated_bag_plays_the_readable_part_then_exits_2_with_the_offset(bag, tmp_path):
@@ -143,12 +144,12 @@ def test_truncated_bag_plays_the_readable_part_then_exits_2_with_the_offset(bag,
     listener = _listen()
     try:
         proc = _play(cut, "--rate", "10")
-        listener.wait_for(lambda: len(listener.got) >= len(readable), timeout=3)
+        listener.wait_for(lambda: listener.count() >= len(readable), timeout=3)
     finally:
         listener.close()
     assert proc.returncode == 2, proc.stderr
     assert "truncated" in proc.stderr and f"at byte {info.value.offset}" in proc.stderr
-    played = len(listener.of("/play/js")) + len(listener.of("/play/status"))
+    played = len(listener.get("/play/js")) + len(listener.get("/play/status"))
     assert played == len(readable)
 
 
@@ -173,7 +174,7 @@ def test_loop_repeats_the_bag_until_interrupted(bag):
         proc = subprocess.Popen(node_cmd("player_node", str(path), "--rate", "10", "--loop",
                                          *WAIT, "--topics", "/play/js"),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        listener.wait_for(lambda: len(listener.of("/play/js")) >= 2 * N_JS + 5, timeout=30)
+        listener.wait_for(lambda: len(listener.get("/play/js")) >= 2 * N_JS + 5, timeout=30)
         proc.send_signal(signal.SIGINT)
         _out, err = proc.communicate(timeout=30)
     finally:
@@ -181,7 +182,7 @@ def test_loop_repeats_the_bag_until_interrupted(bag):
             proc.kill()
         listener.close()
     assert proc.returncode == 0, err
-    positions = [m.position[0] for _, m in listener.of("/play/js")]
+    positions = [m.position[0] for _, m in listener.get("/play/js")]
     one_pass = [e[2].position[0] for e in events if e[1] == "/play/js"]
     assert positions[:2 * N_JS] == one_pass + one_pass
 
@@ -234,13 +235,13 @@ def _cmd_listener():
 
     from hexo_msgs.msg import JointCommand, JointReference, ProMPWeights
 
-    return Listener("bag_cmd_listener", [
-        ("/play/js", JointState, QoSProfile(depth=100)),
-        ("/hexo/reference", JointReference, QoSProfile(depth=100)),
-        ("/play/ref2", JointReference, QoSProfile(depth=100)),
-        ("/hexo/promp_weights", ProMPWeights, QoSProfile(depth=100)),
-        ("/hexo/command_sent", JointCommand, QoSProfile(depth=100)),
-    ])
+    return Listener({
+        "/play/js": (JointState, QoSProfile(depth=100)),
+        "/hexo/reference": (JointReference, QoSProfile(depth=100)),
+        "/play/ref2": (JointReference, QoSProfile(depth=100)),
+        "/hexo/promp_weights": (ProMPWeights, QoSProfile(depth=100)),
+        "/hexo/command_sent": (JointCommand, QoSProfile(depth=100)),
+    }, name="bag_cmd_listener")
 
 
 def test_select_topics_rules():
@@ -276,13 +277,13 @@ def test_command_topics_are_left_out_by_default_and_said_so(command_bag):
     listener = _cmd_listener()
     try:
         proc = _play(command_bag, "--rate", "5")
-        listener.wait_for(lambda: len(listener.of("/play/js")) >= N_CMD, timeout=5)
+        listener.wait_for(lambda: len(listener.get("/play/js")) >= N_CMD, timeout=5)
     finally:
         listener.close()
     assert proc.returncode == 0, proc.stderr
-    assert len(listener.of("/play/js")) == N_CMD
+    assert len(listener.get("/play/js")) == N_CMD
     for topic in ("/hexo/reference", "/play/ref2", "/hexo/promp_weights", "/hexo/command_sent"):
-        assert listener.of(topic) == [], topic
+        assert listener.get(topic) == [], topic
         assert f"{topic}: command topic" in proc.stderr
     assert "left out" in proc.stderr and "--include-command-topics" in proc.stderr
     assert "'/hexo/reference'" not in proc.stdout.split("published per topic:")[-1]
@@ -303,18 +304,18 @@ def test_included_command_topics_play_and_receivers_reject_them_by_timestamp(com
     listener = _cmd_listener()
     try:
         proc = _play(command_bag, "--rate", "5", "--include-command-topics", "-x", "/play/js")
-        listener.wait_for(lambda: len(listener.of("/hexo/reference")) >= N_CMD, timeout=5)
+        listener.wait_for(lambda: len(listener.get("/hexo/reference")) >= N_CMD, timeout=5)
     finally:
         listener.close()
     assert proc.returncode == 0, proc.stderr
     assert "NOTE: playing command topics" in proc.stderr and "old signature timestamp" in proc.stderr
-    assert listener.of("/play/js") == []                         # --exclude still applies
-    refs = [m for _, m in listener.of("/hexo/reference")]
+    assert listener.get("/play/js") == []                         # --exclude still applies
+    refs = [m for _, m in listener.get("/hexo/reference")]
     assert [m.position[0] for m in refs] == [i * 0.01 for i in range(N_CMD)]
-    assert len(listener.of("/hexo/promp_weights")) == 1 and len(listener.of("/hexo/command_sent")) == N_CMD
+    assert len(listener.get("/hexo/promp_weights")) == 1 and len(listener.get("/hexo/command_sent")) == N_CMD
     # What a receiver does with them: the signatures are genuine, but years old.
     v = MessageVerifier(Verifier(KEY))
-    reasons = [v.check(m) for m in refs + [m for _, m in listener.of("/play/ref2")]
-               + [m for _, m in listener.of("/hexo/promp_weights")]]
+    reasons = [v.check(m) for m in refs + [m for _, m in listener.get("/play/ref2")]
+               + [m for _, m in listener.get("/hexo/promp_weights")]]
     assert reasons == ["stale_signature"] * (2 * N_CMD + 1)
     assert v.accepted == 0

@@ -1,7 +1,7 @@
 """rosbag2's QoS adaptation rules and topic selection, as the recorder and player apply them."""
 import pytest
 
-from bagtest_util import ros_or_skip
+from support.bags import ros_or_skip
 
 
 def _offer(reliability="reliable", durability="volatile", **kw):

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from bagtest_util import node_cmd, ros_or_skip, start
+from support.bags import node_cmd, ros_or_skip, start
 
 pytestmark = pytest.mark.ros
 

@@ -14,7 +14,7 @@ import io
 import numpy as np
 import pytest
 
-from hexo_test_data import gait_file
+from support.gait_data import gait_file
 from hexo_motion.bench import gait_detection as bench
 from hexo_motion.datasets import gait_data as gd
 

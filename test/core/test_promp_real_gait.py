@@ -14,7 +14,7 @@ import csv
 import numpy as np
 import pytest
 
-from hexo_test_data import gait_file
+from support.gait_data import gait_file
 from hexo_motion.core.promp import ProMP, fit_weights
 
 pytestmark = pytest.mark.realdata

@@ -1,4 +1,4 @@
-"""The Foxglove WebSocket endpoint, seen by an independent protocol client (ws_client.py).
+"""The Foxglove WebSocket endpoint, seen by an independent protocol client (support/ws_client.py).
 
 1. FoxgloveEndpoint alone: channels advertised with encoding cdr / schemaEncoding ros2msg and the
    bag writer's schema text; bytes forwarded unchanged with their log time; nothing is sent
@@ -10,10 +10,8 @@
 from __future__ import annotations
 
 import asyncio
-import pathlib
 import re
 import socket
-import sys
 import time
 
 import pytest
@@ -26,10 +24,8 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 
 from hexo_motion.bag.schema import message_definition  # noqa: E402
 from hexo_motion.foxglove.endpoint import EndpointError, FoxgloveEndpoint  # noqa: E402
-from ws_client import FoxgloveClient, decoder  # noqa: E402
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bag"))
-from bagtest_util import assert_same, to_plain  # noqa: E402  (field-by-field comparison of the bag tests)
+from support.bags import assert_same, to_plain  # noqa: E402  (field-by-field comparison of the bag tests)
+from support.ws_client import FoxgloveClient, decoder  # noqa: E402
 
 
 def reference(i: int):

@@ -15,7 +15,9 @@ import pytest
 
 from hexo_motion.core.tracking_metrics import per_cycle_rmse
 
-from .conftest import Listener, sim_host, start
+from support.listener import RELIABLE, SENSOR_DATA, Listener
+
+from .conftest import sim_host, start
 
 pytestmark = pytest.mark.ros
 
@@ -40,10 +42,10 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
 
     logs = tmp_path_factory.mktemp("closed_loop_logs")
     state = logs / "adapter_state.json"
-    listener = Listener(domain_env, {"/hexo/reference": (JointReference, True), "/hexo/joint_states": (JointState, False),
-                                     "/hexo/gait_events": (GaitEvent, True), "/hexo/adaptation": (AdaptationReport, True),
-                                     "/hexo/promp_weights": (ProMPWeights, True),
-                                     "/hexo/command_sent": (JointCommand, True)})
+    listener = Listener({"/hexo/reference": (JointReference, RELIABLE), "/hexo/joint_states": (JointState, SENSOR_DATA),
+                         "/hexo/gait_events": (GaitEvent, RELIABLE), "/hexo/adaptation": (AdaptationReport, RELIABLE),
+                         "/hexo/promp_weights": (ProMPWeights, RELIABLE),
+                         "/hexo/command_sent": (JointCommand, RELIABLE)}, env=domain_env)
     adapter_params = {"model_file": str(training_model), "state_file": str(state), "seed": 3}
     procs = [start(domain_env, logs, "hexo_motion", "gait_phase"),
              # phase stale after 0.3 s instead of 0.1, as in test/view/test_live_page.py: a stall of the
@@ -95,7 +97,7 @@ def closed_loop(domain_env, training_model, tmp_path_factory):
             time.sleep(0.3)
         sim.wait(60)
         time.sleep(0.5)
-        result.update({k: listener.get(k) for k in listener.data})
+        result.update(listener.snapshot())
         result["adapter_log"] = procs[2].log_tail(40)
         result["operator_rc"] = operator.wait(5)
         result["operator_log"] = operator.log_path.read_text()

@@ -3,7 +3,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from offline_walks import synthetic_walk  # noqa: E402
+from support.walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
 from hexo_motion.offline.cli import EXIT_INPUT_ERROR, eval_main, learn_main  # noqa: E402

@@ -1,6 +1,6 @@
 """The demo report counts only what was walked under control (issue 8, item 6).
 
-Synthetic stage bags (control_bags.py, written with the project's bag writer) with known answers:
+Synthetic stage bags (support/control_bags.py, written with the project's bag writer) with known answers:
 the reference is the wearer's motion plus a constant offset, so every scored cycle's R is that
 offset exactly; safe stops, held intervals and position steps are placed at known times, and the
 expected counts are computed here from the arrays written, independently of the report's code.
@@ -16,7 +16,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-import control_bags as cb  # noqa: E402
+from support import control_bags as cb  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.demo import control, run  # noqa: E402
 

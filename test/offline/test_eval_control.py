@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-import control_bags as cb  # noqa: E402
+from support import control_bags as cb  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.offline.cli import eval_main  # noqa: E402
 from hexo_motion.offline.evaluate import evaluate_bag, format_report  # noqa: E402

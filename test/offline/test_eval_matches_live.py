@@ -48,7 +48,7 @@ import pytest
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 pytest.importorskip("hexo_sim_node", reason="hexo_sim_node not built/sourced")
 
-from hexo_live_model import training_model_file  # noqa: E402
+from support.live_model import training_model_file  # noqa: E402
 from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.online_adapter import AdapterConfig  # noqa: E402

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from offline_walks import synthetic_walk  # noqa: E402
+from support.walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402
 from hexo_motion.core.gait_event_detection import detect_force_events  # noqa: E402

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from hexo_test_data import gait_file  # noqa: E402
+from support.gait_data import gait_file  # noqa: E402
 from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
 from hexo_motion.offline.cli import bag_main  # noqa: E402

@@ -6,8 +6,8 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from hexo_test_data import gait_file  # noqa: E402
-from offline_walks import synthetic_walk  # noqa: E402
+from support.gait_data import gait_file  # noqa: E402
+from support.walks import synthetic_walk  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycles import phase_from_times, resample_cycle  # noqa: E402
 from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402

@@ -3,7 +3,7 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from offline_walks import synthetic_walk  # noqa: E402
+from support.walks import synthetic_walk  # noqa: E402
 from hexo_motion.core.online_adapter import AdapterConfig  # noqa: E402
 from hexo_motion.offline import importer, loso  # noqa: E402
 from hexo_motion.offline.segmentation import read_walk  # noqa: E402

@@ -38,8 +38,8 @@ import pytest
 
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
-from hexo_test_data import GAIT_DATA  # noqa: E402
-from offline_walks import synthetic_walk  # noqa: E402
+from support.gait_data import GAIT_DATA  # noqa: E402
+from support.walks import synthetic_walk  # noqa: E402
 from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402

@@ -1,5 +1,5 @@
 """Fixtures of the operator view tests: a DDS domain with a signing key of its own, and the
-learned ProMP of the closed-loop tests (test/hexo_live_model.py)."""
+learned ProMP of the closed-loop tests (test/support/live_model.py)."""
 from __future__ import annotations
 
 import os
@@ -44,5 +44,5 @@ def free_domain(rng, tries: int = 8) -> int:
 
 @pytest.fixture(scope="session")
 def view_model(tmp_path_factory):
-    from hexo_live_model import training_model_file
+    from support.live_model import training_model_file
     return training_model_file(tmp_path_factory.mktemp("view_model"))

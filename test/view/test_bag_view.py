@@ -10,8 +10,8 @@ import time
 
 import pytest
 
-from view_bags import (CYCLE, DURATION, JOINTS, MEASURED_OFFSET, STOP_AT, heel_strikes, q_true, write_bag)
-from view_browser import chrome, save_screenshot
+from support.view_bags import (CYCLE, DURATION, JOINTS, MEASURED_OFFSET, STOP_AT, heel_strikes, q_true, write_bag)
+from support.browser import chrome, save_screenshot
 
 pytestmark = pytest.mark.ros
 

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 import time
 
 import pytest
 
-from view_browser import chrome, save_screenshot
+from support.browser import chrome, save_screenshot
+from support.listener import Listener
 
 pytestmark = pytest.mark.ros
 
@@ -32,47 +32,6 @@ EVENTS = 3          # safe stops measured: the generator killed, restarted, the 
 def stopped(msg) -> bool:
     """The safe-stop predicate, independent of the view's code: bridge safe stop or ARM SAFE_STOP/FAULT."""
     return bool(msg.safe_stop_active) or int(msg.mode) in (3, 4)
-
-
-class StatusListener:
-    """/hexo/status in a thread of its own rclpy context; keeps (time.time() at arrival, msg)."""
-
-    def __init__(self, env):
-        import rclpy
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from hexo_msgs.msg import ExoStatus
-        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-        self.rclpy = rclpy
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node("view_test_status", context=self.ctx)
-        self.got, self.lock = [], threading.Lock()
-        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(ExoStatus, "/hexo/status", self._keep, qos)
-        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.running = True
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _keep(self, msg):
-        now = time.time()
-        with self.lock:
-            self.got.append((now, msg))
-
-    def _spin(self):
-        while self.running and self.ctx.ok():
-            self.ex.spin_once(timeout_sec=0.01)
-
-    def since(self, t):
-        with self.lock:
-            return [(a, m) for a, m in self.got if a >= t]
-
-    def close(self):
-        self.running = False
-        self.thread.join(2.0)
-        self.node.destroy_node()
-        self.rclpy.shutdown(context=self.ctx)
 
 
 def js(driver, expr):
@@ -132,7 +91,12 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
     procs["recorder"] = NodeProcess.node("hexo_motion", "recorder", logs, view_env,
                                          args=["-o", str(tmp_path / "session_bag"), "--use-sim-time",
                                                "--topics", *[topic for topic, _ in TOPICS.values()]])
-    listener = StatusListener(view_env)
+    # /hexo/status as the bridge latches it, with time.time() arrivals (compared with the page's Date.now())
+    from hexo_msgs.msg import ExoStatus
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    status_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    listener = Listener({"/hexo/status": (ExoStatus, status_qos)}, name="view_test_status", env=view_env,
+                        clock=time.time)
     driver = None
     report = {}
     try:
@@ -214,7 +178,7 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
                 raise AssertionError(f"the drives never stayed enabled for 0.5 s: {js(driver, 'hexoState.safety.history')}")
             if trials == 1:
                 save_screenshot(driver, tmp_path / "live_active.png", docs_name="operator_view.png")
-            before = listener.since(time.time() - 1.0)
+            before = listener.since("/hexo/status", time.time() - 1.0)
             t_kill = time.time()
             procs["generator"].proc.kill()
             event = None
@@ -227,14 +191,14 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
                     time.sleep(0.02)      # each poll is a WebDriver round trip: more often only loads the page
                 if t_poll is None:
                     seen = [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason, m.mode_name)
-                            for a, m in listener.since(t_kill)]
+                            for a, m in listener.since("/hexo/status", t_kill)]
                     raise AssertionError(f"the page never showed SAFE STOP after the generator was killed: page "
                                          f"{js(driver, 'hexoState.safety.history')}, last {js(driver, 'hexoState.last.safety')}, "
                                          f"statuses since the kill {seen[:3]} ... {seen[-3:]} ({len(seen)})")
                 time.sleep(2.0)
                 # the first /hexo/status after the kill that reports the stop (a transition), and the
                 # page's first SAFE STOP after the kill (its history keeps Date.now() of each change)
-                seen = listener.since(t_kill - 1.0)
+                seen = listener.since("/hexo/status", t_kill - 1.0)
                 flips = [(a, m) for (_, p), (a, m) in zip(seen, seen[1:])
                          if stopped(m) and not stopped(p) and a >= t_kill - 0.05]
                 page = [h for h in js(driver, "hexoState.safety.history")
@@ -266,7 +230,7 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         (tmp_path / "live_report.json").write_text(json.dumps(report, indent=1))
         evidence = {"page_history": js(driver, "hexoState.safety.history")[-12:],
                     "statuses_after_last_kill": [(round(a - t_kill, 3), bool(m.safe_stop_active), m.safe_stop_reason,
-                                                  m.mode_name) for a, m in listener.since(t_kill)][:40]}
+                                                  m.mode_name) for a, m in listener.since("/hexo/status", t_kill)][:40]}
         (tmp_path / "live_evidence.json").write_text(json.dumps(evidence, indent=1))
         # Within 200 ms: the median of EVENTS safe stops (one busy moment of this shared 2-core
         # machine can stall the browser or the view for longer; every event is reported), and no
@@ -288,7 +252,7 @@ def test_live_page_data_safe_stop_latency_and_keyless_reset(view_env, view_model
         assert result["status"] == 409
         assert "REFUSED" in driver.find_element("id", "reset-result").text
         time.sleep(0.3)
-        latest = listener.since(t_kill)[-1][1]
+        latest = listener.since("/hexo/status", t_kill)[-1][1]
         assert stopped(latest), "the bridge must still be stopped after a refused reset"
         assert js(driver, "hexoState.safety.state") == "SAFE STOP"
         save_screenshot(driver, tmp_path / "live_reset_refused.png")

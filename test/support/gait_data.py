@@ -1,5 +1,5 @@
-"""Where the real gait data is, for every test folder (a module with a unique name: test folders
-have no __init__.py, so `from conftest import ...` would pick whichever conftest came first)."""
+"""Where the real gait data is, for every test folder (test/conftest.py's `gait_data_dir` fixture
+and the tests that read one file)."""
 import pathlib
 
 import pytest
