@@ -1,12 +1,10 @@
-"""Shared fixtures of the closed-loop tests: a model learned from simulated training wearers, a
-listener node that records topics in the background, and the graph's processes."""
+"""Shared fixtures of the closed-loop tests: a model learned from simulated training wearers and
+the graph's processes (the listener node that records topics is support.listener.Listener)."""
 from __future__ import annotations
 
 import os
 import pathlib
 import random
-import threading
-import time
 
 import pytest
 
@@ -29,51 +27,9 @@ def domain_env(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def training_model(tmp_path_factory) -> pathlib.Path:
-    """A ProMP learned from the simulator's three training wearers (see hexo_live_model)."""
-    from hexo_live_model import training_model_file
+    """A ProMP learned from the simulator's three training wearers (see support.live_model)."""
+    from support.live_model import training_model_file
     return training_model_file(tmp_path_factory.mktemp("model"))
-
-
-class Listener:
-    """An rclpy node spinning in a thread, keeping (receive time, message) per topic."""
-
-    def __init__(self, env: dict, topics: dict):
-        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("test_listener", context=self.context)
-        self.data = {name: [] for name in topics}
-        self.lock = threading.Lock()
-        from rclpy.qos import qos_profile_sensor_data
-        for name, (cls, reliable) in topics.items():
-            qos = 100 if reliable else qos_profile_sensor_data
-            self.node.create_subscription(cls, name, lambda m, n=name: self._keep(n, m), qos)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.running = True
-        self.thread.start()
-
-    def _keep(self, name, msg):
-        with self.lock:
-            self.data[name].append((time.monotonic(), msg))
-
-    def _spin(self):
-        while self.running and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def publisher(self, cls, topic, depth=10):
-        return self.node.create_publisher(cls, topic, depth)
-
-    def get(self, name):
-        with self.lock:
-            return list(self.data[name])
-
-    def close(self):
-        self.running = False
-        self.thread.join(2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def start(env, log_dir, package, exe, params=None, args=()):

@@ -85,7 +85,7 @@ def adapter(training_model, key_file):
 
 def _joint_state(t, names=JOINTS, position=None, effort=None, stamp=None):
     from sensor_msgs.msg import JointState
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
     m = JointState()
     m.header.stamp = to_stamp(t if stamp is None else stamp)
     m.name = list(names)
@@ -98,7 +98,7 @@ def _joint_state(t, names=JOINTS, position=None, effort=None, stamp=None):
 
 def _strike(t, leg="left", valid=True, event_type=0):
     from hexo_msgs.msg import GaitEvent
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
     e = GaitEvent(leg=leg, type=event_type, accepted=True, cycle_valid=valid, cycle_duration=1.1)
     e.event_time = to_stamp(t)
     e.header.stamp = to_stamp(t + 0.03)
@@ -194,10 +194,10 @@ def test_backward_time_jump_drops_the_partial_cycle_and_pending_strikes(adapter)
     assert node.counters["updates"] == 1
     _set_clock(node, 3.85)
     node.on_event(_strike(3.83))                         # joint data only up to 3.795 s: pending
-    assert node.buffers["left"].pending and node.buffers["left"].times
+    assert node.core.buffers["left"].pending and node.core.buffers["left"].times
     _set_clock(node, 1.0)                                # simulator reset: the clock goes back
     assert node.counters["time_jumps"] == 1 and "clock jumped back" in node.last_jump
-    for buf in node.buffers.values():
+    for buf in node.core.buffers.values():
         assert not buf.pending and not buf.times and buf.last_strike is None
     # The walk again from 1 s: the first strike only opens a cycle, the next closes a fresh one.
     _walk(node, 1.0, 3.5, strikes=[1.2, 2.3])
@@ -211,7 +211,7 @@ def test_joint_stamp_going_back_without_a_clock_jump_also_resets(adapter):
     _set_clock(node, 2.0)
     node.on_joints(_joint_state(1.3))                    # 0.7 s back (jump_back 0.5), not stale (1 s)
     assert node.counters["time_jumps"] == 1 and "stamp went back" in node.last_jump
-    assert node.buffers["left"].last_strike is None
+    assert node.core.buffers["left"].last_strike is None
 
 
 def test_clock_going_back_without_a_jump_callback_also_resets(adapter):
@@ -222,7 +222,7 @@ def test_clock_going_back_without_a_jump_callback_also_resets(adapter):
     assert node.counters["time_jumps"] == 0
     node.on_joints(_joint_state(1.45))
     assert node.counters["time_jumps"] == 1 and "before the last joint sample" in node.last_jump
-    assert node.buffers["left"].last_strike is None and list(node.buffers["left"].times) == [1.45]
+    assert node.core.buffers["left"].last_strike is None and list(node.core.buffers["left"].times) == [1.45]
 
 
 @pytest.mark.parametrize("change, reason", [
@@ -241,13 +241,13 @@ def test_clock_going_back_without_a_jump_callback_also_resets(adapter):
 def test_bad_joint_states_are_rejected_by_reason(adapter, change, reason):
     node = adapter
     _walk(node, 1.0, 2.0)
-    n = len(node.buffers["left"].times)
+    n = len(node.core.buffers["left"].times)
     _set_clock(node, 2.0)
     node.on_joints(_joint_state(2.0, **change))
     assert node.guard.rejected == {reason: 1}
-    assert len(node.buffers["left"].times) == n
+    assert len(node.core.buffers["left"].times) == n
     node.on_joints(_joint_state(2.0))                    # and it goes on
-    assert len(node.buffers["left"].times) == n + 1
+    assert len(node.core.buffers["left"].times) == n + 1
 
 
 @pytest.mark.parametrize("event, reason", [
@@ -260,7 +260,7 @@ def test_bad_gait_events_are_rejected_by_reason(adapter, event, reason):
     e = _strike(event.get("t", 1.9), leg=event.get("leg", "left"), event_type=event.get("event_type", 0))
     node.on_event(e)
     assert node.guard.rejected == {reason: 1}
-    assert not any(b.pending for b in node.buffers.values())
+    assert not any(b.pending for b in node.core.buffers.values())
 
 
 def test_stale_heel_strike_and_pending_overflow(adapter):
@@ -270,7 +270,7 @@ def test_stale_heel_strike_and_pending_overflow(adapter):
     assert node.guard.rejected == {"stale_stamp": 1}
     for k in range(10):                                  # no joint data at all: strikes pile up
         node.on_event(_strike(9.0 + 0.1 * k))
-    assert len(node.buffers["left"].pending) == 8 and node.guard.rejected["pending_overflow"] == 2
+    assert len(node.core.buffers["left"].pending) == 8 and node.guard.rejected["pending_overflow"] == 2
 
 
 def test_arbitrary_joint_states_and_events_never_raise(adapter):
@@ -297,7 +297,7 @@ def test_arbitrary_joint_states_and_events_never_raise(adapter):
         e.event_time.sec, e.event_time.nanosec = es
         node.on_event(e)
     one()
-    for buf in node.buffers.values():
+    for buf in node.core.buffers.values():
         t = np.array(buf.times)
         assert np.all(np.diff(t) > 0)
         q = np.array(buf.positions)
@@ -797,7 +797,7 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
     from hexo_msgs.msg import ExoStatus, GaitEvent, GaitPhase, JointReference, ProMPWeights, ShoeForces
     from sensor_msgs.msg import Imu, JointState
 
-    from .conftest import Listener
+    from support.listener import RELIABLE, SENSOR_DATA, Listener
 
     t_begin = time.monotonic()
     env = {**domain_env, "HEXO_KEY_FILE": str(key_file)}
@@ -812,18 +812,17 @@ def fuzzed_graph(domain_env, training_model, key_file, tmp_path_factory):
              NodeProcess.node("hexo_motion", "pibb_adapter", logs, env,
                               params={**params, "model_file": str(training_model)})]
     from rosgraph_msgs.msg import Clock
-    listener = Listener(env, {"/diagnostics": (DiagnosticArray, True), "/clock": (Clock, False)})
+    listener = Listener({"/diagnostics": (DiagnosticArray, RELIABLE), "/clock": (Clock, SENSOR_DATA)}, env=env,
+                        keep={"/clock": 1})
 
     def graph_now() -> float:
         """The graph's time: the last /clock on sim time, else the wall clock."""
         if not sim_time:
             return time.time()
-        with listener.lock:
-            clocks = listener.data["/clock"]
-            if not clocks:
-                return 0.0
-            c = clocks[-1][1].clock
-            del clocks[:-1]
+        last = listener.latest("/clock")
+        if last is None:
+            return 0.0
+        c = last[1].clock
         return c.sec + c.nanosec * 1e-9
     host = None
     result: dict = {}

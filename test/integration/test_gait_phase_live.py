@@ -8,7 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from .conftest import Listener, sim_host, start
+from support.listener import RELIABLE, SENSOR_DATA, Listener
+
+from .conftest import sim_host, start
 
 pytestmark = pytest.mark.ros
 
@@ -21,8 +23,8 @@ def _t(stamp):
 def speed_walk(domain_env, tmp_path_factory):
     from hexo_msgs.msg import GaitEvent, GaitPhase, SimGroundTruth
     logs = tmp_path_factory.mktemp("gait_live_logs")
-    listener = Listener(domain_env, {"/hexo/gait_events": (GaitEvent, True), "/hexo/gait_phase": (GaitPhase, False),
-                                     "/hexo/sim/ground_truth": (SimGroundTruth, True)})
+    listener = Listener({"/hexo/gait_events": (GaitEvent, RELIABLE), "/hexo/gait_phase": (GaitPhase, SENSOR_DATA),
+                         "/hexo/sim/ground_truth": (SimGroundTruth, RELIABLE)}, env=domain_env)
     procs = [start(domain_env, logs, "hexo_motion", "gait_phase")]
     try:
         time.sleep(2.5)
@@ -30,7 +32,7 @@ def speed_walk(domain_env, tmp_path_factory):
         procs.append(sim)
         assert sim.wait(150) == 0, sim.log_tail()
         time.sleep(0.5)
-        data = {k: listener.get(k) for k in listener.data}
+        data = listener.snapshot()
     finally:
         for p in reversed(procs):
             p.stop()
@@ -130,7 +132,7 @@ def _set_clock(node, t):
 
 def _shoes(t, left=None, right=None, stamp=None):
     from hexo_msgs.msg import ShoeForces
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
     m = ShoeForces()
     m.header.stamp = to_stamp(t if stamp is None else stamp)
     m.left_heel, m.left_forefoot = _load(t) if left is None else left
@@ -225,7 +227,7 @@ def test_no_clock_yet_rejects_everything(phase_node):
 
 def test_bad_gyro_samples_are_rejected(phase_node):
     from sensor_msgs.msg import Imu
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
     node = phase_node
     _set_clock(node, 2.0)
     for rate, reason in ((math.nan, "non_finite_gyro"), (math.inf, "non_finite_gyro"), (1e6, "gyro_out_of_range")):

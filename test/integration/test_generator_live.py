@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from .conftest import Listener
 from hexo_motion.demo.processes import NodeProcess
+from support.listener import RELIABLE, Listener
 
 pytestmark = pytest.mark.ros
 
@@ -18,7 +18,7 @@ REPO_CONFIG = __import__("pathlib").Path(__file__).resolve().parents[2] / "confi
 
 def _phase(leg, z, stamp_s, rate=1.0, valid=True):
     from hexo_msgs.msg import GaitPhase
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
     m = GaitPhase(leg=leg, phase=float(z), phase_rate=float(rate), cycle_duration=1.0, valid=valid)
     m.header.stamp = to_stamp(stamp_s)
     return m
@@ -35,8 +35,8 @@ def test_generator_signs_holds_within_the_envelope_and_survives_bad_weights(doma
     key = load_key(domain_env["HEXO_KEY_FILE"])
     proc = NodeProcess.node("hexo_motion", "promp_generator", tmp_path, domain_env,
                             params={"model_file": str(training_model)})
-    listener = Listener(domain_env, {"/hexo/reference": (JointReference, True),
-                                     "/diagnostics": (DiagnosticArray, True)})
+    listener = Listener({"/hexo/reference": (JointReference, RELIABLE),
+                         "/diagnostics": (DiagnosticArray, RELIABLE)}, env=domain_env)
     try:
         phase_pub = listener.publisher(GaitPhase, "/hexo/gait_phase", 50)
         weights_pub = listener.publisher(ProMPWeights, "/hexo/promp_weights", 10)

@@ -8,8 +8,6 @@ again when they come back. base_heartbeat publishes at its period with its stati
 from __future__ import annotations
 
 import os
-import pathlib
-import sys
 import time
 
 import pytest
@@ -17,8 +15,7 @@ import pytest
 pytest.importorskip("rclpy")
 pytestmark = pytest.mark.ros
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bag"))
-from bagtest_util import Listener  # noqa: E402
+from support.listener import Listener  # noqa: E402
 
 TIMEOUT = 0.3
 
@@ -34,17 +31,17 @@ def env(tmp_path_factory):
 
 
 def test_no_heartbeat_no_reference(env, tmp_path):
-    from hexo_live_model import training_model_file
+    from support.live_model import training_model_file
     from hexo_msgs.msg import GaitPhase, JointReference
     from std_msgs.msg import Header
 
     from hexo_motion.demo.processes import NodeProcess
-    from hexo_motion.nodes.ros_util import to_stamp
+    from hexo_common.timeconv import to_stamp
 
     model = training_model_file(tmp_path, seconds=8.0)
     proc = NodeProcess.node("hexo_motion", "promp_generator", tmp_path, env, params={
         "model_file": str(model), "supervisor_topic": "/hexo/test_heartbeat", "supervisor_timeout": TIMEOUT})
-    listener = Listener("supervisor_test", [("/hexo/reference", JointReference, 100)])
+    listener = Listener({"/hexo/reference": (JointReference, 100)}, name="supervisor_test")
     from rclpy.qos import qos_profile_sensor_data
     phase_pub = listener.node.create_publisher(GaitPhase, "/hexo/gait_phase", 50)
     beat_pub = listener.node.create_publisher(Header, "/hexo/test_heartbeat", qos_profile_sensor_data)
@@ -67,14 +64,14 @@ def test_no_heartbeat_no_reference(env, tmp_path):
             time.sleep(0.005)
 
     def refs_between(a, b):
-        return [t for t, _ in listener.of("/hexo/reference") if a <= t < b]
+        return [t for t, _ in listener.get("/hexo/reference") if a <= t < b]
 
     try:
         # the node is up and gets phases, but no heartbeat: nothing
         t0 = time.monotonic()
         run(4.0, beating=False)
         assert proc.alive(), proc.log_tail()
-        assert listener.of("/hexo/reference") == [], "references without any heartbeat"
+        assert listener.get("/hexo/reference") == [], "references without any heartbeat"
         # heartbeats: references
         t1 = time.monotonic()
         run(2.0, beating=True)
@@ -113,12 +110,12 @@ def test_base_heartbeat_publishes_at_its_period(env, tmp_path):
 
     proc = NodeProcess.node("hexo_motion", "base_heartbeat", tmp_path, env,
                             params={"period": 0.05, "station": "base_a", "topic": "/hexo/test_beat"})
-    listener = Listener("beat_test", [("/hexo/test_beat", Header, qos_profile_sensor_data)])
+    listener = Listener({"/hexo/test_beat": (Header, qos_profile_sensor_data)}, name="beat_test")
     try:
-        assert listener.wait_for(lambda: listener.of("/hexo/test_beat"), 20), proc.log_tail()
-        start = len(listener.of("/hexo/test_beat"))
+        assert listener.wait_for(lambda: listener.get("/hexo/test_beat"), 20), proc.log_tail()
+        start = len(listener.get("/hexo/test_beat"))
         time.sleep(2.0)
-        got = listener.of("/hexo/test_beat")[start:]
+        got = listener.get("/hexo/test_beat")[start:]
         assert 20 <= len(got) <= 60, len(got)             # 40 expected at 50 ms
         assert {m.frame_id for _, m in got} == {"base_a"}
         stamps = [m.stamp.sec + m.stamp.nanosec * 1e-9 for _, m in got]
@@ -129,4 +126,4 @@ def test_base_heartbeat_publishes_at_its_period(env, tmp_path):
     assert rc == 0, proc.log_tail()
     bad = NodeProcess.node("hexo_motion", "base_heartbeat", tmp_path, env, params={"period": 0.0}, name="bad_beat")
     assert bad.wait(30) == 2
-    assert "period must be in" in bad.log_path.read_text()
+    assert "parameter period" in (text := bad.log_path.read_text()) and "out of range" in text, text

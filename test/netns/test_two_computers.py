@@ -111,7 +111,7 @@ def two_computer_run(tmp_path_factory):
     if why:
         pytest.skip(f"NO NETWORK NAMESPACES HERE, the two-computer test did not run: {why}")
     from hexo_common.signing import create_key_file
-    from hexo_live_model import training_model_file
+    from support.live_model import training_model_file
 
     from hexo_motion.demo.processes import ros_env
 
@@ -338,12 +338,12 @@ def test_the_loop_adapts_over_20ms_and_2_percent_loss(two_computer_run):
 def test_every_command_sent_is_inside_the_envelope(two_computer_run):
     from hexo_common.joint_limits import JointLimits
 
-    from hexo_motion.nodes.ros_util import installed_config
+    from hexo_common.config_paths import config_file
 
     cmds = of(two_computer_run["exo"], "/hexo/command_sent")
     assert len(cmds) > 300
     names = cmds[0]["names"]
-    lim = JointLimits.from_params_file(installed_config("hexo_motion", "hexo_motion.yaml")).arrays(names)
+    lim = JointLimits.from_params_file(str(config_file("hexo_motion", "hexo_motion.yaml"))).arrays(names)
     lo, hi = lim["position_min"], lim["position_max"]
     vmax, amax = lim["velocity_max"], lim["acceleration_max"]
     dt = 0.005                                  # the DBC cycle of the command frames (the envelope's dt)

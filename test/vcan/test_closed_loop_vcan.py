@@ -38,7 +38,7 @@ def test_the_closed_loop_runs_over_real_socketcan(vcan_channel, spawn, tmp_path)
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from hexo_live_model import training_model_file
+    from support.live_model import training_model_file
     from hexo_msgs.msg import AdaptationReport, JointCommand, JointReference, SimGroundTruth
 
     from hexo_common.signing import create_key_file

@@ -152,7 +152,8 @@ class GaitAdapter:
                                             rng=np.random.default_rng(s))
             self.torque[leg] = TorqueCostAdapter(mean, cov, torque or TorqueAdapterConfig(),
                                                  rng=np.random.default_rng(s.spawn(1)[0]), basis=model.basis)
-        self._buffers = {leg: _CycleBuffer(int(buffer_samples)) for leg in self.blocks}
+        # Per leg: the open cycle's samples and the queued heel strikes (inspect, do not modify).
+        self.buffers = {leg: _CycleBuffer(int(buffer_samples)) for leg in self.blocks}
 
     # ------------------------------------------------------------------ state
     @property
@@ -188,7 +189,7 @@ class GaitAdapter:
         each (J,) in the model's joint order. Returns the outcomes of the queued heel strikes
         this sample completes."""
         out: list[CycleOutcome] = []
-        for leg, buf in self._buffers.items():
+        for leg, buf in self.buffers.items():
             idx = self.blocks[leg].joints
             buf.times.append(float(t))
             buf.positions.append(position[idx])
@@ -199,7 +200,7 @@ class GaitAdapter:
     def heel_strike(self, leg: str, t: float, cycle_index: int, valid: bool = True) -> list[CycleOutcome]:
         """An accepted heel strike of `leg` at `t` (s) that closes cycle `cycle_index` (`valid`:
         the gait-phase node's verdict on it). Raises KeyError for a leg without joints."""
-        buf = self._buffers[leg]
+        buf = self.buffers[leg]
         out: list[CycleOutcome] = []
         if len(buf.pending) >= self.max_pending:
             old = buf.pending.popleft()
@@ -210,10 +211,10 @@ class GaitAdapter:
 
     def reset(self) -> dict[str, int]:
         """Drop every leg's open cycle and queued strikes; returns the strikes dropped per leg."""
-        return {leg: buf.clear() for leg, buf in self._buffers.items()}
+        return {leg: buf.clear() for leg, buf in self.buffers.items()}
 
     def _close_cycles(self, leg: str, latest: float) -> list[CycleOutcome]:
-        buf = self._buffers[leg]
+        buf = self.buffers[leg]
         out = []
         while buf.pending and latest >= buf.pending[0][0]:
             strike, cycle_index, valid = buf.pending.popleft()
