@@ -26,6 +26,7 @@ import threading
 import time
 
 import numpy as np
+from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
 
 
 def _quantiles(x) -> dict:
@@ -111,7 +112,7 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
             t = time.time()
             for leg, off in (("left", 0.0), ("right", 0.5)):
                 msg = GaitPhase(leg=leg, phase=(t / 1.1 + off) % 1.0, phase_rate=1 / 1.1, valid=True)
-                msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+                msg.header.stamp.sec, msg.header.stamp.nanosec = seconds_to_sec_nanosec(t)
                 pub.publish(msg)
             next_t += 0.0025
             time.sleep(max(0.0, next_t - time.monotonic()))
@@ -119,7 +120,7 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         listener.close()
         gen.stop()
         refs = refs[len(refs) // 10:]                      # skip the start-up
-        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in refs])
+        stamps = np.array([to_sec(m.header.stamp) for _, m in refs])
         arrivals = np.array([a for a, _ in refs])
         out["reference_rate_hz"] = float((len(refs) - 1) / (arrivals[-1] - arrivals[0])) if len(refs) > 1 else 0.0
         out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(stamps) - 0.002) * 1e3)
@@ -156,8 +157,7 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         out["control"] = control.public(summary)
         out["refused"] = control.refusal(summary, "run")
 
-        def t(s):
-            return s.sec + s.nanosec * 1e-9
+        t = to_sec
         strikes = [(m.leg, t(m.event_time)) for _, m in listener.data["/hexo/gait_events"]
                    if m.type == m.HEEL_STRIKE and m.accepted]
         weights = [(m.leg, t(m.header.stamp)) for _, m in listener.data["/hexo/promp_weights"]]

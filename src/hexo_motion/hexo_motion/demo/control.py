@@ -31,6 +31,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+from hexo_common.timeconv import to_sec
 
 from ..core.tracking_metrics import (INTERLOCK_REASONS, commanded_motion, cycle_exclusions, drive_episodes,
                                      stops_text, violations_total)
@@ -48,12 +49,9 @@ REF_HOLD, REF_LIMITED = 1, 2                      # JointReference.HOLD / LIMITE
 DIAGNOSTIC_PREFIXES = ("hexo_can_bridge", "hexo_motion: promp_generator")
 
 
-def _sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
 
 def _stamp_or(stamp, log_time_ns: int) -> float:
-    s = _sec(stamp)
+    s = to_sec(stamp)
     return s if s > 0 else log_time_ns * 1e-9
 
 

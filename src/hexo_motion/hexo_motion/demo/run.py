@@ -39,6 +39,7 @@ import sys
 import time
 
 import numpy as np
+from hexo_common.timeconv import to_sec
 
 from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, cycle_exclusions, per_cycle_rmse, series_summary
 from . import control
@@ -147,8 +148,7 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
     (ref_t, ref_q, ref_hold, updates, first_before, ph_t, ph_rate, ph_z, w_t, w_q) = ([] for _ in range(10))
     raw = {control.STATUS: [], control.REFERENCE: [], control.COMMAND: [], control.DIAGNOSTICS: []}
 
-    def sec(stamp):
-        return stamp.sec + stamp.nanosec * 1e-9
+    sec = to_sec
     for m in reader.messages(["/hexo/reference", "/hexo/adaptation", "/hexo/gait_phase", "/hexo/sim/ground_truth",
                               *control.TOPICS]):
         msg = reader.deserialize(m)

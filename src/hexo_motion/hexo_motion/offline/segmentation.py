@@ -26,6 +26,7 @@ import pathlib
 from dataclasses import dataclass, field
 
 import numpy as np
+from hexo_common.timeconv import to_sec
 from hexo_common.joints import LEGS, leg_of
 
 from ..core.cycles import phase_from_times, resample_cycle
@@ -67,9 +68,6 @@ class BagWalk:
         return self.custom_data.get("repeated_cycles") == "true"
 
 
-def _sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
 
 def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
     """Read joint states, shoe forces and recorded gait events of a bag (BagReadError when damaged).
@@ -101,17 +99,17 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
             pos = msg.position
             if len(pos) != len(names_seen):
                 raise WalkReadError(f"{path}: a joint state has {len(pos)} positions for {len(names_seen)} names")
-            jt.append(_sec(msg.header.stamp))
+            jt.append(to_sec(msg.header.stamp))
             jq.append([pos[i] for i in order])
             eff = msg.effort
             je.append([eff[i] for i in order] if len(eff) == len(names_seen) else [math.nan] * len(order))
         elif bm.topic == TOPIC_SHOES:
-            shoe_rows.append((_sec(msg.left_stamp) or _sec(msg.header.stamp), msg.left_heel, msg.left_forefoot,
-                              _sec(msg.right_stamp) or _sec(msg.header.stamp), msg.right_heel, msg.right_forefoot))
+            shoe_rows.append((to_sec(msg.left_stamp) or to_sec(msg.header.stamp), msg.left_heel, msg.left_forefoot,
+                              to_sec(msg.right_stamp) or to_sec(msg.header.stamp), msg.right_heel, msg.right_forefoot))
         elif bm.topic == TOPIC_EVENTS:
             leg = msg.leg if msg.leg in LEGS else None
             if leg and msg.type == 0 and msg.accepted:
-                strikes[leg].append((_sec(msg.event_time), bool(getattr(msg, "cycle_valid", True)), msg.reason))
+                strikes[leg].append((to_sec(msg.event_time), bool(getattr(msg, "cycle_valid", True)), msg.reason))
     if not jt:
         raise WalkReadError(f"{path}: no joint states on {TOPIC_JOINTS} (nothing to learn from or evaluate)")
     t = np.asarray(jt)

@@ -38,6 +38,7 @@ import numpy as np
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 from hexo_common.joints import LEGS, leg_of  # noqa: E402  (re-exported for the view)
+from hexo_common.timeconv import to_sec  # noqa: E402
 
 #: kind -> (default topic, ROS type name): what the node subscribes to and the bag view reads.
 TOPICS = {
@@ -69,9 +70,6 @@ KEEP_STRIKES = 8
 KEEP_UPDATES = 5000
 KEEP_DIAGNOSTICS = 64
 
-
-def _stamp(stamp) -> float:
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
 def _finite(x) -> bool:
@@ -347,7 +345,7 @@ class ViewCore:
             return True
         if kind != HEEL_STRIKE:
             return self._reject("event_unknown_type")
-        s.strikes.append({"t": t, "event_time": _stamp(msg.event_time), "accepted": bool(msg.accepted),
+        s.strikes.append({"t": t, "event_time": to_sec(msg.event_time), "accepted": bool(msg.accepted),
                           "reason": str(msg.reason)[:120], "cycle_valid": bool(msg.cycle_valid),
                           "cycle_duration": float(msg.cycle_duration), "cycle_index": int(msg.cycle_index),
                           "source": str(msg.source)[:16]})
