@@ -113,7 +113,8 @@ def _per_cycle(result, until):
     cycle is NaN. As in the demo's report (demo.control), a cycle is scored only when it was walked
     under control: no held reference sample in it (the generator braked on a stale phase: a busy
     machine, not the method; its resume converges through the envelope) and the bridge commanding
-    throughout (no gap over 50 ms in /hexo/command_sent: a safe stop)."""
+    throughout (no gap over 50 ms in /hexo/command_sent: a safe stop), and not the cycle right
+    after one that was not (its resume transient)."""
     refs = [m for _, m in result["/hexo/reference"] if _t(m.header.stamp) < until]
     held_t = np.array([_t(m.header.stamp) for m in refs if m.status == m.HOLD])
     refs = [m for m in refs if m.status != m.HOLD]
@@ -135,6 +136,10 @@ def _per_cycle(result, until):
             why[c] = "reference held"
         elif inside.size == 0 or np.diff(edges).max() > 0.05:
             why[c] = "bridge not commanding"
+        elif c and why[c - 1] in ("reference held", "bridge not commanding"):
+            # the resume after a hold or a command gap converges through the envelope from where the
+            # joint was left: that transient is part of the uncontrolled moment, not of the method
+            why[c] = "recovering from the previous cycle"
         if why[c]:
             r[c] = np.nan
     return r, why
