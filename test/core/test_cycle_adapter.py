@@ -55,6 +55,9 @@ def _stream(adapter, t, q, e, strikes):
 
 def test_weight_indices_and_leg_blocks_follow_the_joint_names():
     np.testing.assert_array_equal(weight_indices([1, 3], 3), [3, 4, 5, 9, 10, 11])
+    from hexo_common.joints import leg_joints
+    assert leg_joints(JOINTS) == {"left": [1, 2], "right": [0, 3]}
+    assert leg_joints(["left_knee"]) == {"left": [0]}
     blocks = leg_blocks(JOINTS, 3)
     assert list(blocks) == ["left", "right"]
     assert blocks["left"].joint_names == ("left_hip", "left_knee")

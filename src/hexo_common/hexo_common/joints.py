@@ -17,3 +17,10 @@ def leg_of(joint: str) -> str:
         if joint.startswith(leg):
             return leg
     raise ValueError(f"cannot tell the leg of joint {joint!r} (joint names must start with 'left' or 'right')")
+
+
+def leg_joints(joint_names) -> dict[str, list[int]]:
+    """The indices into `joint_names` of each leg's joints, in LEGS order; a leg without joints is
+    left out. Raises ValueError (from `leg_of`) for a joint without a leg prefix."""
+    legs = [leg_of(j) for j in joint_names]
+    return {leg: idx for leg in LEGS if (idx := [k for k, lg in enumerate(legs) if lg == leg])}

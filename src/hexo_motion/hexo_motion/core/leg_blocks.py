@@ -7,10 +7,10 @@ generator's trust region, the offline evaluation) takes the leg's slice through 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
-from hexo_common.joints import LEGS, leg_of as joint_leg
+from hexo_common.joints import leg_joints
 
 
 def weight_indices(joints: Sequence[int] | np.ndarray, num_basis: int) -> np.ndarray:
@@ -41,19 +41,10 @@ class LegBlock:
         return out
 
 
-def leg_blocks(joint_names: Sequence[str], num_basis: int,
-               leg_of: Callable[[str], str] = joint_leg) -> dict[str, LegBlock]:
-    """The legs of a model with joints `joint_names`, in hexo_common.joints.LEGS order; a leg
-    without joints is left out. `leg_of` names a joint's leg (default: its name prefix; raises
-    ValueError for a joint without one)."""
+def leg_blocks(joint_names: Sequence[str], num_basis: int) -> dict[str, LegBlock]:
+    """The legs of a model with joints `joint_names` (a joint's leg is its name prefix), in
+    hexo_common.joints.LEGS order; a leg without joints is left out. Raises ValueError for a
+    joint without a leg prefix."""
     names = list(joint_names)
-    legs = [leg_of(j) for j in names]
-    out = {}
-    for leg in LEGS:
-        idx = np.array([k for k, lg in enumerate(legs) if lg == leg], dtype=int)
-        if idx.size:
-            out[leg] = LegBlock(leg, tuple(names[k] for k in idx), idx, weight_indices(idx, num_basis))
-    unknown = sorted(set(legs) - set(LEGS))
-    if unknown:
-        raise ValueError(f"joints assigned to unknown legs {unknown} (legs are {list(LEGS)})")
-    return out
+    return {leg: LegBlock(leg, tuple(names[k] for k in idx), np.array(idx, dtype=int), weight_indices(idx, num_basis))
+            for leg, idx in leg_joints(names).items()}

@@ -21,7 +21,7 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-from hexo_common.joints import LEGS, leg_of
+from hexo_common.joints import LEGS, leg_joints, leg_of
 
 from ..core.dmp import RhythmicDMP
 from ..core.online_adapter import AdapterConfig
@@ -105,7 +105,7 @@ def demos_from_walk(walk, joint_names=JOINT_NAMES, config: AdapterConfig | None 
     rejected = [Rejection(walk.name, leg, c.span.index, c.span.t_start, c.reason)
                 for leg in legs for c in cycles[leg] if not c.usable]
     # columns of each leg inside the model joint order
-    cols = {leg: [k for k, j in enumerate(joint_names) if leg_of(j) == leg] for leg in legs}
+    cols = leg_joints(joint_names)
     demos = []
     if len(legs) == 2:
         pairs, unpaired = pair_cycles(cycles["left"], cycles["right"])
@@ -136,10 +136,7 @@ def dmp_baseline_data(demos: np.ndarray, joint_names, num_basis: int = DMP_NUM_B
     weights = np.array([[dmp.fit(d[:, j])[0] for j in range(d.shape[1])] for d in demos])  # (M, J, N)
     out = {"num_basis": num_basis, "num_steps": int(demos.shape[1]), "joint_names": list(joint_names),
            "mean_cycle": mean_cycle.tolist(), "weight_cov": {}}
-    for leg in LEGS:
-        idx = [k for k, j in enumerate(joint_names) if leg_of(j) == leg]
-        if not idx:
-            continue
+    for leg, idx in leg_joints(joint_names).items():
         w = weights[:, idx, :].reshape(len(demos), -1)
         if len(demos) > 1:
             s = np.cov(w, rowvar=False)

@@ -24,7 +24,7 @@ import pathlib
 from dataclasses import replace
 
 import numpy as np
-from hexo_common.joints import LEG_LABEL, LEGS, leg_of
+from hexo_common.joints import LEG_LABEL, LEGS, leg_joints
 
 from ..datasets import gait_data
 from ..core.online_adapter import AdapterConfig
@@ -54,7 +54,7 @@ def group_of(custom: dict) -> str:
 
 def _training_distance_p90(model, train_demos, leg: str) -> float:
     """90th percentile over training cycles of the pooled hip/knee RMS distance to the model mean."""
-    idx = [k for k, j in enumerate(model.joint_names) if leg_of(j) == leg]
+    idx = leg_joints(model.joint_names)[leg]
     d = np.concatenate([s.demos for s in train_demos], axis=0)[:, :, idx]
     mean = model.mean_trajectory(np.arange(d.shape[1]) / d.shape[1])[:, idx]
     return float(np.percentile(np.sqrt(np.mean((d - mean[None]) ** 2, axis=(1, 2))), 90))

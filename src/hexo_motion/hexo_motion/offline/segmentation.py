@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from hexo_common.timeconv import to_sec
-from hexo_common.joints import LEGS, leg_of
+from hexo_common.joints import LEGS, leg_joints
 
 from ..core.cycles import phase_from_times, resample_cycle
 from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
@@ -190,10 +190,7 @@ def leg_cycles(walk: BagWalk, spans: dict, config: AdapterConfig | None = None) 
     """Per leg the LegCycles (usable or refused with a reason) of the model joints of that leg."""
     config = config or AdapterConfig()
     out = {}
-    for leg in LEGS:
-        cols = [k for k, j in enumerate(walk.joint_names) if leg_of(j) == leg]
-        if not cols:
-            continue
+    for leg, cols in leg_joints(walk.joint_names).items():
         cyc = []
         for sp in spans.get(leg, []):
             a = np.searchsorted(walk.joint_time, sp.t_start, side="left")
