@@ -5,44 +5,50 @@ import dataclasses
 
 import pytest
 
-from hexo_common.parameters import Param, ParameterError, ParamTable, params_of, ros_param
+from hexo_common.parameters import Param, ParameterError, ParamTable
 
 
 @dataclasses.dataclass
 class _Config:
-    iterations: int = dataclasses.field(default=20, metadata=ros_param("iterations per cycle", low=1, high=1000))
-    gain: float = dataclasses.field(default=0.5, metadata=ros_param("gain", unit="1", low=0.0, high=1.0,
-                                                                    runtime=True))
-    mode: str = dataclasses.field(default="a", metadata=ros_param("mode", choices=("a", "b")))
-    weight: float | None = dataclasses.field(default=None, metadata=ros_param("weight (0 = auto)", none_value=0.0,
-                                                                              low=0.0))
+    iterations: int = 20
+    gain: float = 0.5
+    mode: str = "a"
+    weight: float | None = None
     hidden: int = 3
 
 
+# The node's table: defaults read from the dataclass, the ROS description, unit and range here.
+TABLE = ParamTable([
+    Param.of(_Config, "iterations", description="iterations per cycle", low=1, high=1000),
+    Param.of(_Config, "gain", description="gain", unit="1", low=0.0, high=1.0, runtime=True),
+    Param.of(_Config, "mode", description="mode", choices=("a", "b")),
+    Param.of(_Config, "weight", description="weight (0 = auto)", none_value=0.0, low=0.0),
+])
+
+
 def test_defaults_come_from_the_dataclass_once():
-    table = ParamTable(params_of(_Config))
-    assert table.defaults() == {"iterations": 20, "gain": 0.5, "mode": "a", "weight": 0.0}
-    assert "hidden" not in table                       # no metadata: not a parameter
-    cfg = table.to_config(_Config, {"iterations": 7, "gain": 0.25, "mode": "b", "weight": 0.0})
+    assert {p.name: p.default for p in TABLE} == {"iterations": 20, "gain": 0.5, "mode": "a", "weight": 0.0}
+    assert "hidden" not in TABLE                       # not in the table: not a parameter
+    cfg = TABLE.to_config(_Config, {"iterations": 7, "gain": 0.25, "mode": "b", "weight": 0.0})
     assert cfg == _Config(iterations=7, gain=0.25, mode="b", weight=None)
 
 
 def test_checks_name_the_parameter():
-    p = Param.of(_Config, "iterations")
+    p = TABLE["iterations"]
     assert p.check(5) == 5
     with pytest.raises(ParameterError, match=r"parameter iterations: 0 is below the allowed range \[1, 1000\]"):
         p.check(0)
     with pytest.raises(ParameterError, match="parameter iterations: expected an integer"):
         p.check(2.5)
-    g = Param.of(_Config, "gain")
+    g = TABLE["gain"]
     assert g.check(1) == 1.0 and isinstance(g.check(1), float)      # an int is a float
     with pytest.raises(ParameterError, match="finite"):
         g.check(float("nan"))
     with pytest.raises(ParameterError, match="not one of"):
-        Param.of(_Config, "mode").check("c")
+        TABLE["mode"].check("c")
     with pytest.raises(ValueError, match="default of x"):
         Param("x", 5.0, "x", low=0.0, high=1.0)                      # a default outside its own range
-    assert ParamTable(params_of(_Config)).check_values({"iterations": 0, "nope": 1}) == [
+    assert TABLE.check_values({"iterations": 0, "nope": 1}) == [
         "iterations: 0 is below the allowed range [1, 1000]", "nope: not a parameter of this node"]
 
 
@@ -77,7 +83,7 @@ def test_descriptors_runtime_changes_and_refusals(ros_context):
     node = _node(ros_context)
     applied = []
     try:
-        params = declare_parameters(node, params_of(_Config), on_change=applied.append,
+        params = declare_parameters(node, TABLE, on_change=applied.append,
                                     validate=lambda v: "gain 0.75 is cursed" if v["gain"] == 0.75 else None)
         d = {x.name: x for x in node.describe_parameters(["iterations", "gain", "mode", "weight"])}
         assert d["iterations"].read_only and d["iterations"].integer_range[0].from_value == 1
@@ -111,13 +117,13 @@ def test_a_bad_starting_value_names_the_parameter(ros_context):
     node = _node(ros_context, overrides=[Parameter("iterations", value=0)])
     try:
         with pytest.raises(ParameterError, match="parameter iterations"):
-            declare_parameters(node, params_of(_Config))
+            declare_parameters(node, TABLE)
     finally:
         node.destroy_node()
     node = _node(ros_context, "param_probe2", overrides=[Parameter("gain", value="x")])
     try:
         with pytest.raises(ParameterError, match="parameter gain: expected a number"):
-            declare_parameters(node, params_of(_Config))
+            declare_parameters(node, TABLE)
     finally:
         node.destroy_node()
 

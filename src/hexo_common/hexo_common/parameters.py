@@ -2,44 +2,34 @@
 
 A `Param` is one ROS 2 parameter: name, default, description, unit, inclusive range, choices, and
 whether a change at run time is allowed (`runtime=True`; everything else is read-only: limits,
-topics, model/key files, rates, anything a node builds its state from). Its default is written
-exactly once: either literally in a node's table, or taken from a config dataclass of the core
-(`Param.of(Config, "field")`, or `params_of(Config)` for every field that carries `ros_param(...)`
-metadata). ROS-free: `ros_parameters.declare_parameters` declares them on a node.
+topics, model/key files, rates, anything a node builds its state from). Each node lists its
+parameters in ONE `ParamTable`. A default is written exactly once: literally in the table when
+the node owns it, or read from the core (`Param.of(Config, "field", ...)`: a config dataclass's
+field or a callable's keyword argument), so the table never restates a core default:
 
-    @dataclasses.dataclass
-    class AdapterConfig:
-        iterations_per_cycle: int = dataclasses.field(default=20, metadata=ros_param(
-            "PI^BB iterations per heel strike", low=1, high=1000))
-
-    PARAMS = params_of(AdapterConfig) + [Param("model_file", "", "ProMP model (required)", file=True)]
+    PARAMS = ParamTable([
+        Param.of(AdapterConfig, "iterations_per_cycle", description="PI^BB iterations per heel strike",
+                 low=1, high=1000),
+        Param("model_file", "", "ProMP model file (required)"),
+    ])
 
 Types follow the default: bool, int, float (an int value is accepted and converted), str. A
-dataclass field whose default is None takes `none_value=` (the ROS value that means None, e.g.
-body_weight 0.0 = calibrate); `to_config` maps it back.
+default of None takes `none_value=` (the ROS value that means None, e.g. body_weight 0.0 =
+calibrate); `to_config` maps it back. ROS-free: `ros_parameters.declare_parameters` declares
+the table on a node.
 """
 from __future__ import annotations
 
 import dataclasses
 import inspect
 import math
-from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+from typing import Any, Callable, Iterable, Mapping, Optional
 
-META_KEY = "hexo_param"
 _NO_NONE = object()
 
 
 class ParameterError(ValueError):
     """A parameter value that is refused; the message names the parameter and the reason."""
-
-
-def ros_param(description: str, *, unit: str = "", low=None, high=None, choices: Sequence[str] = (),
-              runtime: bool = False, name: Optional[str] = None, none_value: Any = _NO_NONE) -> dict:
-    """Field metadata for `dataclasses.field(metadata=ros_param(...))`: the parameter's description,
-    unit, inclusive range [low, high], allowed string values, whether it may change at run time,
-    its ROS name when it differs from the field's, and the ROS value that stands for a None default."""
-    return {META_KEY: dict(description=description, unit=unit, low=low, high=high, choices=tuple(choices),
-                           runtime=runtime, name=name, none_value=none_value)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,13 +65,12 @@ class Param:
 
     # ---------------------------------------------------------------- construction
     @classmethod
-    def of(cls, owner, attr: str, *, name: Optional[str] = None, description: Optional[str] = None,
-           **spec) -> "Param":
-        """The parameter of `owner.attr` with its default taken from there: `owner` is a dataclass
-        (field `attr`, its `ros_param` metadata merged under the keyword arguments) or a callable
-        (keyword argument `attr` of its signature, e.g. a core class's __init__). Raises TypeError
-        when `attr` has no default there."""
-        meta: dict = {}
+    def of(cls, owner, attr: str, *, description: str, name: Optional[str] = None,
+           none_value: Any = _NO_NONE, **spec) -> "Param":
+        """The parameter `name` (default `attr`) whose default is `owner.attr`'s: `owner` is a
+        dataclass (field `attr`) or a callable (keyword argument `attr` of its signature, e.g. a
+        core class's __init__). `spec`: unit, low, high, choices, runtime. Raises TypeError when
+        `attr` has no default there, or it is None without `none_value`."""
         if dataclasses.is_dataclass(owner):
             fields = {f.name: f for f in dataclasses.fields(owner)}
             if attr not in fields:
@@ -93,25 +82,16 @@ class Param:
                 default = f.default_factory()
             else:
                 raise TypeError(f"{owner.__name__}.{attr} has no default")
-            meta = dict(f.metadata.get(META_KEY, {}))
         else:
             sig = inspect.signature(owner)
             if attr not in sig.parameters or sig.parameters[attr].default is inspect.Parameter.empty:
                 raise TypeError(f"{getattr(owner, '__name__', owner)} has no keyword argument {attr!r} with a default")
             default = sig.parameters[attr].default
-        meta.update(spec)
-        if description is not None:
-            meta["description"] = description
-        ros_name = name or meta.pop("name", None) or attr
-        meta.pop("name", None)
-        none_value = meta.pop("none_value", _NO_NONE)
         if default is None:
             if none_value is _NO_NONE:
                 raise TypeError(f"{attr}: a None default needs none_value= (the ROS value meaning None)")
             default = none_value
-        if "description" not in meta or not meta["description"]:
-            raise TypeError(f"parameter {ros_name}: no description")
-        return cls(ros_name, default, field=attr, none_value=none_value, **meta)
+        return cls(name or attr, default, description, field=attr, none_value=none_value, **spec)
 
     # ---------------------------------------------------------------- typing and checks
     @property
@@ -174,17 +154,6 @@ class Param:
         return f"{self.name} ({self.default!r}{unit}{rng}{ch}{rw}): {self.description}"
 
 
-def params_of(config_cls, *, exclude: Iterable[str] = (), prefix: str = "") -> list[Param]:
-    """A Param for every field of dataclass `config_cls` that carries `ros_param` metadata (minus
-    `exclude`), named `prefix + (metadata name or field name)`."""
-    out = []
-    for f in dataclasses.fields(config_cls):
-        if META_KEY in f.metadata and f.name not in exclude:
-            p = Param.of(config_cls, f.name)
-            out.append(dataclasses.replace(p, name=prefix + p.name) if prefix else p)
-    return out
-
-
 class ParamTable:
     """The parameters of one node, by name (each declared once; duplicates refused)."""
 
@@ -203,9 +172,6 @@ class ParamTable:
 
     def __getitem__(self, name: str) -> Param:
         return self.by_name[name]
-
-    def defaults(self) -> dict:
-        return {n: p.default for n, p in self.by_name.items()}
 
     def check_values(self, values: Mapping[str, Any], *, where: str = "") -> list[str]:
         """Every problem of `values` (e.g. a node's section of a params file) against the table:

@@ -22,7 +22,7 @@ What `declare_parameters` does:
 from __future__ import annotations
 
 import sys
-from typing import Any, Callable, Mapping, Optional
+from typing import Any, Callable, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 
@@ -119,8 +119,3 @@ def declare_parameters(node, table, *, validate: Optional[Callable[[dict], Optio
     node.add_on_set_parameters_callback(out._on_set)
     return out
 
-
-def defaults_mapping(table) -> Mapping[str, Any]:
-    """{name: default} of a table (e.g. to document it or to compare a params file with)."""
-    table = table if isinstance(table, ParamTable) else ParamTable(table)
-    return table.defaults()
