@@ -22,17 +22,18 @@ import math
 import time
 from typing import Callable, Protocol as TypingProtocol
 
+from hexo_common.config_paths import config_file
 from hexo_common.joint_limits import JointLimits
 
 from .assembler import SetAssembler
 from .health import HealthMonitor
-from .protocol import FrameError, Protocol, default_config_dir
+from .protocol import FrameError, Protocol
 from .watchdog import CommandWatchdog
 
 
 def default_limits() -> JointLimits:
     """The joint limits of the installed (or source tree's) config/hexo_motion.yaml."""
-    return JointLimits.from_params_file(default_config_dir() / "hexo_motion.yaml")
+    return JointLimits.from_params_file(config_file("hexo_can_bridge", "hexo_motion.yaml"))
 
 
 @dataclasses.dataclass

@@ -97,11 +97,6 @@ def default_mapping_path() -> pathlib.Path:
     return config_file("hexo_can_bridge", "can_mapping.yaml")
 
 
-def default_config_dir() -> pathlib.Path:
-    """The folder of the default DBC (the package's installed config/)."""
-    return default_dbc_path().parent
-
-
 # ------------------------------------------------------------------------------ codec
 
 @dataclasses.dataclass(frozen=True)
