@@ -8,6 +8,7 @@ import pytest
 pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make build + source tools/env.sh)")
 
 from support.gait_data import gait_file  # noqa: E402
+from hexo_common import topics  # noqa: E402
 from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
 from hexo_motion.offline.cli import bag_main  # noqa: E402
@@ -33,7 +34,7 @@ def test_nonan_walk_round_trip_matches_the_csv(tmp_path):
     subject = "gaitprint_healthy_middle"
     (bag,) = importer.import_files([src], tmp_path, subjects=[subject])
     rows = {side: _csv_rows(src, subject=subject, side=side) for side in "LR"}
-    joints = _read(bag, importer.TOPIC_JOINTS)
+    joints = _read(bag, topics.JOINT_STATES)
     assert len(joints) == len(rows["L"]) == len(rows["R"])
     for (m, msg), rl, rr in zip(joints, rows["L"], rows["R"]):
         t = _ns(rl["time_s"])
@@ -41,7 +42,7 @@ def test_nonan_walk_round_trip_matches_the_csv(tmp_path):
         assert list(msg.name) == list(importer.JOINT_NAMES)
         assert list(msg.position) == [float(rl["hip_flexion_rad"]), float(rl["knee_flexion_rad"]),
                                       float(rr["hip_flexion_rad"]), float(rr["knee_flexion_rad"])]
-    shoes = _read(bag, importer.TOPIC_SHOES)
+    shoes = _read(bag, topics.SHOE_FORCES)
     assert len(shoes) == len(rows["L"])
     contact_l = np.array([r["contact"] == "1" for r in rows["L"]])
     contact_r = np.array([r["contact"] == "1" for r in rows["R"]])
@@ -53,7 +54,7 @@ def test_nonan_walk_round_trip_matches_the_csv(tmp_path):
     assert max(load_l.max(), load_r.max()) <= importer.ADULT_MASS * importer.GRAVITY + 1e-9
     assert [m.log_time for m, _ in shoes] == [_ns(r["time_s"]) for r in rows["L"]]
     # foot "IMU" from the segment pitch: orientation = pitch about y
-    imu = _read(bag, importer.TOPIC_FOOT_IMU["left"])
+    imu = _read(bag, topics.FOOT_IMU["left"])
     pitch = np.array([float(r["foot_pitch_rad"]) for r in rows["L"]])
     got = np.array([2 * math.atan2(q.orientation.y, q.orientation.w) for _, q in imu])
     np.testing.assert_allclose(got, pitch, atol=1e-12)
@@ -61,7 +62,7 @@ def test_nonan_walk_round_trip_matches_the_csv(tmp_path):
     reader = BagReader(bag)
     times = [m.log_time for m in reader.messages()]
     assert times == sorted(times)
-    assert reader.topics()[importer.TOPIC_SHOES].type_name == "hexo_msgs/msg/ShoeForces"
+    assert reader.topics()[topics.SHOE_FORCES].type_name == "hexo_msgs/msg/ShoeForces"
 
 
 @pytest.mark.realdata
@@ -72,7 +73,7 @@ def test_phase_averaged_walk_repeats_the_cycle_at_the_cadence_model_stride(tmp_p
     rows = {side: _csv_rows(src, subject="AB06", trial="1", side=side) for side in "LR"}
     speed = float(rows["L"][0]["speed_m_s"])
     stride = 1.08 * (speed / 1.3) ** -0.57          # the documented cadence model, by hand
-    joints = _read(bag, importer.TOPIC_JOINTS)
+    joints = _read(bag, topics.JOINT_STATES)
     assert len(joints) == 4 * len(rows["L"])
     for n, (m, msg) in enumerate(joints):
         c, k = divmod(n, len(rows["L"]))

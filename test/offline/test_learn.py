@@ -8,6 +8,7 @@ pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make b
 
 from support.gait_data import gait_file  # noqa: E402
 from support.walks import synthetic_walk  # noqa: E402
+from hexo_common import topics  # noqa: E402
 from hexo_motion.core import promp_io  # noqa: E402
 from hexo_motion.core.cycles import phase_from_times, resample_cycle  # noqa: E402
 from hexo_motion.core.cycle_segmentation import heel_strikes  # noqa: E402
@@ -117,8 +118,8 @@ def test_recorded_gait_events_are_the_fallback_without_shoe_forces(tmp_path):
     T = walk.stride_time_s
     strikes = sorted([(k * T, "left") for k in range(6)] + [((k + 0.5) * T, "right") for k in range(6)])
     with Rosbag2McapWriter(tmp_path / "rec", fsync=False) as bag:
-        bag.add_topic(importer.TOPIC_JOINTS, "sensor_msgs/msg/JointState")
-        bag.add_topic(importer.TOPIC_EVENTS, "hexo_msgs/msg/GaitEvent")
+        bag.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState")
+        bag.add_topic(topics.GAIT_EVENTS, "hexo_msgs/msg/GaitEvent")
         ev = iter(strikes)
         nxt = next(ev)
         for t, q in zip(walk.time_s, walk.positions):
@@ -128,11 +129,11 @@ def test_recorded_gait_events_are_the_fallback_without_shoe_forces(tmp_path):
                 m.leg, m.type, m.accepted, m.cycle_valid, m.source = nxt[1], GaitEvent.HEEL_STRIKE, True, True, "force"
                 ens = int(round(nxt[0] * 1e9))
                 m.event_time.sec, m.event_time.nanosec = ens // 10**9, ens % 10**9
-                bag.write(importer.TOPIC_EVENTS, serialize_message(m), ns)
+                bag.write(topics.GAIT_EVENTS, serialize_message(m), ns)
                 nxt = next(ev, None)
             js = JointState(name=list(NAMES), position=[float(x) for x in q])
             js.header.stamp.sec, js.header.stamp.nanosec = ns // 10**9, ns % 10**9
-            bag.write(importer.TOPIC_JOINTS, serialize_message(js), ns)
+            bag.write(topics.JOINT_STATES, serialize_message(js), ns)
     model, report = learn_from_bags([tmp_path / "rec"])
     assert report.event_sources == {"recorded": 1}
     true_l = np.arange(6) * T

@@ -40,6 +40,7 @@ pytest.importorskip("hexo_msgs.msg", reason="hexo_msgs not built/sourced (make b
 
 from support.gait_data import GAIT_DATA  # noqa: E402
 from support.walks import synthetic_walk  # noqa: E402
+from hexo_common import topics  # noqa: E402
 from hexo_motion.bag import BagReader  # noqa: E402
 from hexo_motion.demo.processes import NodeProcess, ros_env  # noqa: E402
 from hexo_motion.offline import importer  # noqa: E402
@@ -114,7 +115,7 @@ def round_trip(tmp_path_factory):
 
 def test_every_message_arrives_unchanged_in_order(round_trip):
     orig, rec = round_trip["original"], round_trip["recorded"]
-    assert set(round_trip["topics"]) >= {importer.TOPIC_JOINTS, importer.TOPIC_SHOES}
+    assert set(round_trip["topics"]) >= {topics.JOINT_STATES, topics.SHOE_FORCES}
     for topic in round_trip["topics"]:
         a, b = orig[topic], rec.get(topic, [])
         assert len(b) == len(a), f"{topic}: recorded {len(b)} of {len(a)}\n{round_trip['recorder_log']}"
@@ -124,7 +125,7 @@ def test_every_message_arrives_unchanged_in_order(round_trip):
             assert mb.data == ma.data, f"{topic} message {k}: CDR bytes differ"
             assert _ns(xb.header.stamp) == _ns(xa.header.stamp) == ma.log_time
     # the shoe-force messages carry two more stamps (one per foot)
-    for (_, xa), (_, xb) in zip(orig[importer.TOPIC_SHOES], rec[importer.TOPIC_SHOES]):
+    for (_, xa), (_, xb) in zip(orig[topics.SHOE_FORCES], rec[topics.SHOE_FORCES]):
         assert _ns(xb.left_stamp) == _ns(xa.left_stamp) and _ns(xb.right_stamp) == _ns(xa.right_stamp)
 
 

@@ -52,6 +52,7 @@ from hexo_common.ros_limits import declare_joint_limits
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import verifier_from_node
 from hexo_common.timeconv import to_sec, to_stamp
+from hexo_common.topics import COMMAND_SENT, DIAGNOSTICS
 
 from .bus_io import BusIO
 from .core import BridgeCore
@@ -105,7 +106,7 @@ PARAMS = ParamTable([
     _topic("shoes_topic", "hexo_msgs/ShoeForces out"),
     _topic("status_topic", "hexo_msgs/ExoStatus out (latched)"),
     _topic("reference_topic", "hexo_msgs/JointReference in (signed)"),
-    Param("command_sent_topic", "/hexo/command_sent", "hexo_msgs/JointCommand out: the frames of each command tick"),
+    Param("command_sent_topic", COMMAND_SENT, "hexo_msgs/JointCommand out: the frames of each command tick"),
 ])
 
 
@@ -130,7 +131,7 @@ class RosSink:
         self.wrench_frames = [w.frame_id for w in m.wrenches]
         self.shoe_pub = node.create_publisher(ShoeForces, topic("shoes_topic", m.shoes_topic), qos.SENSOR)
         self.status_pub = node.create_publisher(ExoStatus, topic("status_topic", m.status_topic), qos.STATUS)
-        self.cmd_pub = node.create_publisher(JointCommand, topic("command_sent_topic", "/hexo/command_sent"),
+        self.cmd_pub = node.create_publisher(JointCommand, topic("command_sent_topic", COMMAND_SENT),
                                              qos.RELIABLE)
         self.js_frame, self.imu_frame, self.shoe_frame = m.joint_state_frame_id, m.imu_frame_id, m.shoes_frame_id
         self.watchdog = None  # set by the node (safe-stop state goes into ExoStatus)
@@ -245,7 +246,7 @@ class CanBridgeNode(Node):
         self.command_period = self.core.watchdog.command_period
         self.create_subscription(JointReference, self.topic("reference_topic", m.reference_topic),
                                  self._on_reference, qos.RELIABLE)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos.RELIABLE)
         self.create_timer(diag_period, self.publish_diagnostics)
         self.create_timer(check_period, self._check_health)
         self.create_service(OperatorReset, "~/operator_reset", self._on_reset)

@@ -23,6 +23,7 @@ import sys
 import time
 
 from hexo_common.signing import LINK_OPERATOR, Signer, SigningKeyError, load_key
+from hexo_common.topics import STATUS
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DEFAULT_SERVICE = "/can_bridge/operator_reset"
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--key-file", default="", help="command key (default $HEXO_KEY_FILE or ~/.config/hexo/command.key)")
     r.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the service and for its answer")
     s = sub.add_parser("status", help="print the bridge's latest safe-stop state once")
-    s.add_argument("--topic", default="/hexo/status")
+    s.add_argument("--topic", default=STATUS)
     s.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a status message")
     return p
 

@@ -37,6 +37,7 @@ from hexo_common.node_main import run_node
 from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.timeconv import to_stamp as _stamp
+from hexo_common.topics import SIM_GAIT_EVENTS, SIM_GROUND_TRUTH
 
 from .sim_core import GroundTruth, SimCore
 from .wearer import JOINTS
@@ -58,8 +59,8 @@ PARAMS = ParamTable([
     Param("subjects_file", "", "subject profiles ('' = $HEXO_SIM_SUBJECTS or the installed config/sim_subjects.yaml)"),
     Param("dbc_file", "", "the bus's DBC file ('' = the installed config/hexo.dbc)"),
     Param("mapping_file", "", "frame <-> joint/sensor mapping ('' = the installed config/can_mapping.yaml)"),
-    Param("ground_truth_topic", "/hexo/sim/ground_truth", "hexo_msgs/SimGroundTruth out"),
-    Param("events_topic", "/hexo/sim/gait_events", "true heel strikes / toe-offs out (hexo_msgs/GaitEvent)"),
+    Param("ground_truth_topic", SIM_GROUND_TRUTH, "hexo_msgs/SimGroundTruth out"),
+    Param("events_topic", SIM_GAIT_EVENTS, "true heel strikes / toe-offs out (hexo_msgs/GaitEvent)"),
     Param("start_time", -1.0, "ROS time of simulation time 0 (< 0 = the wall clock at start)", unit="s"),
     Param.of(SimCore, "imu_location", description="where the bus's one IMU sits",
              choices=("pelvis", "left_shank", "right_shank")),

@@ -25,6 +25,8 @@ import sys
 import tempfile
 import time
 
+from hexo_common.topics import GAIT_PHASE, REFERENCE
+
 
 def _joint_state(i: int):
     from sensor_msgs.msg import JointState
@@ -243,7 +245,7 @@ def main(argv=None) -> int:
                 m.leg, m.phase, m.phase_rate, m.valid = leg, (i % 500) / 500.0, 1.0, True
                 return m
             return make
-        pub = node.create_publisher(GaitPhase, "/hexo/gait_phase", reliable)
+        pub = node.create_publisher(GaitPhase, GAIT_PHASE, reliable)
         streams += [(pub, 500.0, phase("left")), (pub, 500.0, phase("right"))]
     except ImportError:
         print("hexo_msgs/GaitPhase not installed: phase stream left out")
@@ -255,7 +257,7 @@ def main(argv=None) -> int:
             m.joint_names = ["left_hip", "left_knee", "right_hip", "right_knee"]
             m.position = m.velocity = m.position_sigma = [0.1, 0.2, 0.3, 0.4]
             return m
-        streams.append((node.create_publisher(JointReference, "/hexo/reference", reliable), 500.0, reference))
+        streams.append((node.create_publisher(JointReference, REFERENCE, reliable), 500.0, reference))
     except ImportError:
         print("hexo_msgs/JointReference not installed: reference stream left out")
 

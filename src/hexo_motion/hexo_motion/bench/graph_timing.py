@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
+from hexo_common.topics import COMMAND_SENT, GAIT_EVENTS, GAIT_PHASE, PROMP_WEIGHTS, REFERENCE, STATUS
 
 
 def _quantiles(x) -> dict:
@@ -103,8 +104,8 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
     try:
         # 1. generator jitter on the wall clock
         gen = NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={"model_file": model})
-        listener = _Listener({"/hexo/reference": (JointReference, True)}, context)
-        pub = listener.node.create_publisher(GaitPhase, "/hexo/gait_phase", qos_profile_sensor_data)
+        listener = _Listener({REFERENCE: (JointReference, True)}, context)
+        pub = listener.node.create_publisher(GaitPhase, GAIT_PHASE, qos_profile_sensor_data)
         time.sleep(2.0)
         start = time.monotonic()
         next_t = start
@@ -116,7 +117,7 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
                 pub.publish(msg)
             next_t += 0.0025
             time.sleep(max(0.0, next_t - time.monotonic()))
-        refs = list(listener.data["/hexo/reference"])
+        refs = list(listener.data[REFERENCE])
         listener.close()
         gen.stop()
         refs = refs[len(refs) // 10:]                      # skip the start-up
@@ -129,9 +130,9 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         out["reference_count"] = len(refs)
 
         # 2. heel strike -> new weights live, closed loop on simulated time
-        listener = _Listener({"/hexo/gait_events": (GaitEvent, True), "/hexo/promp_weights": (ProMPWeights, True),
-                              "/hexo/status": (ExoStatus, "status"), "/hexo/reference": (JointReference, True),
-                              "/hexo/command_sent": (JointCommand, True)}, context)
+        listener = _Listener({GAIT_EVENTS: (GaitEvent, True), PROMP_WEIGHTS: (ProMPWeights, True),
+                              STATUS: (ExoStatus, "status"), REFERENCE: (JointReference, True),
+                              COMMAND_SENT: (JointCommand, True)}, context)
         common = {"use_sim_time": True}
         procs = [NodeProcess.node("hexo_motion", "gait_phase", tmp, env, params=common),
                  NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={**common, "model_file": model}),
@@ -149,18 +150,18 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
         data = listener.data
         from hexo_common.signing import load_key
         record = control.record_from_messages(
-            [(int(a * 1e9), 0, m) for a, m in data["/hexo/status"]],
-            [(int(a * 1e9), 0, m) for a, m in data["/hexo/reference"]],
-            [(int(a * 1e9), 0, m) for a, m in data["/hexo/command_sent"]],
+            [(int(a * 1e9), 0, m) for a, m in data[STATUS]],
+            [(int(a * 1e9), 0, m) for a, m in data[REFERENCE]],
+            [(int(a * 1e9), 0, m) for a, m in data[COMMAND_SENT]],
             topics=[t for t, v in data.items() if v], key=load_key(key))
         summary = control.summarize(record, control.load_limits())
         out["control"] = control.public(summary)
         out["refused"] = control.refusal(summary, "run")
 
         t = to_sec
-        strikes = [(m.leg, t(m.event_time)) for _, m in listener.data["/hexo/gait_events"]
+        strikes = [(m.leg, t(m.event_time)) for _, m in listener.data[GAIT_EVENTS]
                    if m.type == m.HEEL_STRIKE and m.accepted]
-        weights = [(m.leg, t(m.header.stamp)) for _, m in listener.data["/hexo/promp_weights"]]
+        weights = [(m.leg, t(m.header.stamp)) for _, m in listener.data[PROMP_WEIGHTS]]
         delays = []
         for leg, ts in strikes:
             later = [tw for lw, tw in weights if lw == leg and tw >= ts]

@@ -32,16 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from hexo_common.timeconv import to_sec
+from hexo_common.topics import COMMAND_SENT, DIAGNOSTICS, JOINT_STATES, REFERENCE, STATUS
 
 from ..core.tracking_metrics import (INTERLOCK_REASONS, commanded_motion, cycle_exclusions, drive_episodes,
                                      stops_text, violations_total)
 
-STATUS = "/hexo/status"
-REFERENCE = "/hexo/reference"
-COMMAND = "/hexo/command_sent"
-DIAGNOSTICS = "/diagnostics"
-JOINT_STATES = "/hexo/joint_states"
-TOPICS = (STATUS, REFERENCE, COMMAND, DIAGNOSTICS)
+TOPICS = (STATUS, REFERENCE, COMMAND_SENT, DIAGNOSTICS)      # what the command-path accounting reads
 
 # ExoStatus.mode values in which the ARM does not drive the joints (DBC value table of EXO_STATUS.mode).
 ARM_OFF_MODES = {0: "INIT", 3: "SAFE_STOP", 4: "FAULT"}
@@ -170,7 +166,7 @@ def read_control(bag, key: bytes | None = None) -> ControlRecord:
 
     reader = BagReader(pathlib.Path(bag))
     recorded = frozenset(reader.topics())
-    lists = {STATUS: [], REFERENCE: [], COMMAND: [], DIAGNOSTICS: []}
+    lists = {STATUS: [], REFERENCE: [], COMMAND_SENT: [], DIAGNOSTICS: []}
     last_js = None
     for m in reader.messages([*TOPICS, JOINT_STATES]):
         if m.topic == JOINT_STATES:
@@ -184,7 +180,7 @@ def read_control(bag, key: bytes | None = None) -> ControlRecord:
     if last_js is not None:
         js = reader.deserialize(last_js)
         walk_end = _stamp_or(js.header.stamp, last_js.log_time) if js is not None else last_js.log_time * 1e-9
-    return record_from_messages(lists[STATUS], lists[REFERENCE], lists[COMMAND], lists[DIAGNOSTICS], walk_end,
+    return record_from_messages(lists[STATUS], lists[REFERENCE], lists[COMMAND_SENT], lists[DIAGNOSTICS], walk_end,
                                 recorded, key)
 
 
@@ -299,7 +295,7 @@ def _f(x, digits: int) -> str:
 def motion_rows(summary: dict) -> list[str]:
     """Markdown rows: per stream, per joint the worst |dq|/dt and |d2q|/dt^2 next to the limit."""
     rows = []
-    for stream, topic in (("reference", REFERENCE), ("command_sent", COMMAND)):
+    for stream, topic in (("reference", REFERENCE), ("command_sent", COMMAND_SENT)):
         m = summary["motion"][stream]
         if not m.get("samples"):
             rows.append(f"| {topic} | 0 samples | | | |")

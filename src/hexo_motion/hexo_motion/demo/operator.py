@@ -24,6 +24,7 @@ import time
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
+from hexo_common.topics import REFERENCE, STATUS
 
 from hexo_msgs.msg import ExoStatus, JointReference
 
@@ -46,8 +47,8 @@ def main(argv=None) -> int:
     rclpy.init()
     node = rclpy.create_node("hexo_demo_operator")
     seen, status = [], []
-    node.create_subscription(JointReference, "/hexo/reference", lambda m: seen.append(m.status), 10)
-    node.create_subscription(ExoStatus, "/hexo/status", status.append,
+    node.create_subscription(JointReference, REFERENCE, lambda m: seen.append(m.status), 10)
+    node.create_subscription(ExoStatus, STATUS, status.append,
                              QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     arm = node.create_client(Trigger, args.arm_service)

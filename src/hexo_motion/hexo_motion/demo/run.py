@@ -40,6 +40,8 @@ import time
 
 import numpy as np
 from hexo_common.timeconv import to_sec
+from hexo_common.topics import (ADAPTATION, COMMAND_SENT, DIAGNOSTICS, GAIT_PHASE, GRAPH, REFERENCE,
+                                SIM_GROUND_TRUTH, STATUS)
 
 from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, cycle_exclusions, per_cycle_rmse, series_summary
 from . import control
@@ -51,9 +53,7 @@ TEST_SUBJECTS = (
     ("new_older_unstable", "older, unstable gait"),
     ("new_speed_changes", "changes speed several times"),
 )
-RECORDED = ["/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
-            "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth", "/hexo/status",
-            "/hexo/command_sent", "/diagnostics"]
+RECORDED = list(GRAPH)
 LEFT = ("left_hip", "left_knee")
 NO_CYCLE = "no cycle walked under control"
 LIMITS_FILE = "hexo_motion.yaml"      # the params file (joint limits) of the run, copied into --out
@@ -146,30 +146,30 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
     walk = read_walk(bag, LEFT)                          # joint states and recorded heel strikes
     reader = BagReader(bag)
     (ref_t, ref_q, ref_hold, updates, first_before, ph_t, ph_rate, ph_z, w_t, w_q) = ([] for _ in range(10))
-    raw = {control.STATUS: [], control.REFERENCE: [], control.COMMAND: [], control.DIAGNOSTICS: []}
+    raw = {STATUS: [], REFERENCE: [], COMMAND_SENT: [], DIAGNOSTICS: []}
 
     sec = to_sec
-    for m in reader.messages(["/hexo/reference", "/hexo/adaptation", "/hexo/gait_phase", "/hexo/sim/ground_truth",
+    for m in reader.messages([REFERENCE, ADAPTATION, GAIT_PHASE, SIM_GROUND_TRUTH,
                               *control.TOPICS]):
         msg = reader.deserialize(m)
         if msg is None:
             continue
         if m.topic in raw:
-            raw[m.topic].append(msg if m.topic == control.DIAGNOSTICS else (m.log_time, m.sequence, msg))
-        if m.topic == "/hexo/reference":
+            raw[m.topic].append(msg if m.topic == DIAGNOSTICS else (m.log_time, m.sequence, msg))
+        if m.topic == REFERENCE:
             names = list(msg.joint_names)
             ref_t.append(sec(msg.header.stamp))
             ref_q.append([msg.position[names.index(j)] for j in LEFT])
             ref_hold.append(msg.status == msg.HOLD)
-        elif m.topic == "/hexo/adaptation":
+        elif m.topic == ADAPTATION:
             updates.append(msg.update_time)
             if msg.leg == "left" and not first_before:
                 first_before.append([msg.cost_before[list(msg.joint_names).index(j)] for j in LEFT])
-        elif m.topic == "/hexo/gait_phase" and msg.leg == "left" and msg.valid:
+        elif m.topic == GAIT_PHASE and msg.leg == "left" and msg.valid:
             ph_t.append(sec(msg.header.stamp))
             ph_rate.append(msg.phase_rate)
             ph_z.append(msg.phase)
-        elif m.topic == "/hexo/sim/ground_truth":
+        elif m.topic == SIM_GROUND_TRUTH:
             names = list(msg.joint_names)
             w_t.append(sec(msg.header.stamp))
             w_q.append([msg.wearer_position[names.index(j)] for j in LEFT])
@@ -183,12 +183,12 @@ def _series(bag: pathlib.Path, key: bytes | None = None):
                                                           wearer_t=w_t, wearer_q=w_q).items()}
     for k, width in (("ref_q", 2), ("js_q", 2), ("js_e", 2), ("wearer_q", 2), ("first_before", 2)):
         series[k] = series[k].reshape(-1, width)
-    record = control.record_from_messages(raw[control.STATUS], raw[control.REFERENCE], raw[control.COMMAND],
-                                          raw[control.DIAGNOSTICS], walk.joint_time[-1],
+    record = control.record_from_messages(raw[STATUS], raw[REFERENCE], raw[COMMAND_SENT],
+                                          raw[DIAGNOSTICS], walk.joint_time[-1],
                                           reader.topics(), key)
     if key is not None and record.foreign_references:     # the generator's stream only
         keep = control.signed_with(key)
-        own = np.array([keep(m) for _lt, _s, m in raw[control.REFERENCE]], bool)
+        own = np.array([keep(m) for _lt, _s, m in raw[REFERENCE]], bool)
         for k in ("ref_t", "ref_q", "ref_hold"):
             series[k] = series[k][own]
     return series, record

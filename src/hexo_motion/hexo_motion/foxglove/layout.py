@@ -26,6 +26,7 @@ import pathlib
 import sys
 
 from hexo_common.joints import LEGS
+from hexo_common.topics import DIAGNOSTICS
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 BAND_SIGMAS = 2.0
@@ -118,9 +119,9 @@ def build_layout():
     ]))
     status = fl.RawMessagesPanel(title="/hexo/status", config=fl.RawMessagesConfig(topic_path="/hexo/status"))
     diag = fl.DiagnosticsSummaryPanel(title="diagnostics", config=fl.DiagnosticsSummaryConfig(
-        topic_to_render="/diagnostics", sort_by_level=True))
+        topic_to_render=DIAGNOSTICS, sort_by_level=True))
     detail = fl.DiagnosticsDetailPanel(title="diagnostics detail (rejects per reason, trips)",
-                                       config=fl.DiagnosticsDetailConfig(topic_to_render="/diagnostics"))
+                                       config=fl.DiagnosticsDetailConfig(topic_to_render=DIAGNOSTICS))
     safety = fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=1, content=fl.SplitContainer(direction="column", items=[
             fl.SplitItem(proportion=1, content=indicator), fl.SplitItem(proportion=2, content=states),

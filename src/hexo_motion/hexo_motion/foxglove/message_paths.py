@@ -19,6 +19,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+from hexo_common.topics import DIAGNOSTICS
+
 SEPARATOR = "=" * 80
 NUMERIC = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
                      "int32", "uint32", "int64", "uint64"})
@@ -229,7 +231,7 @@ def layout_paths(layout: dict) -> list[tuple[str, str]]:
                 if config.get(key):
                     out.append((kind, config[key]))
             if kind in ("DiagnosticsSummary", "DiagnosticsDetail"):
-                out.append((kind, config.get("topicToRender") or "/diagnostics"))
+                out.append((kind, config.get("topicToRender") or DIAGNOSTICS))
         for value in node.values():
             visit(value)
 

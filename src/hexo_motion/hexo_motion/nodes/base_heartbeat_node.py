@@ -27,9 +27,10 @@ from hexo_common.node_main import run_node
 from hexo_common.parameters import Param
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.timeconv import ns_to_stamp
+from hexo_common.topics import BASE_HEARTBEAT
 
 PARAMS = [
-    Param("topic", "/hexo/base_heartbeat", "std_msgs/Header out"),
+    Param("topic", BASE_HEARTBEAT, "std_msgs/Header out"),
     Param("period", 0.05, "time between heartbeats (steady clock)", unit="s", low=0.001, high=10.0),
     Param("station", "base_station", "frame_id of the heartbeats"),
 ]

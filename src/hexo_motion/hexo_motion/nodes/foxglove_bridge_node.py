@@ -11,7 +11,7 @@ Parameters:
   host (127.0.0.1)   interface to listen on; "0.0.0.0" (all interfaces) only when you mean it: the
                      endpoint has no authentication and shows everything it carries
   port (8765)        TCP port (0 = any free port; the chosen one is logged)
-  topics             topics carried (default GRAPH_TOPICS); each is advertised once it has a
+  topics             topics carried (default hexo_common.topics.GRAPH); each is advertised once it has a
                      publisher (its type is then known)
   all_topics (false) carry every topic discovered instead
   poll_period (0.2 s, steady clock)   topic discovery and subscription upkeep
@@ -41,13 +41,10 @@ from ..foxglove.endpoint import DEFAULT_HOST, DEFAULT_PORT, EndpointError, Foxgl
 from .input_guard import InputGuard
 from hexo_common import qos as graph_qos
 from hexo_common.node_main import run_node
+from hexo_common.topics import DIAGNOSTICS, GRAPH
 
 from .ros_util import diagnostic
 
-#: What the demo records (hexo_motion.demo.run.RECORDED) and the layout shows.
-GRAPH_TOPICS = ("/hexo/joint_states", "/hexo/shoe_forces", "/hexo/imu", "/hexo/gait_phase", "/hexo/gait_events",
-                "/hexo/reference", "/hexo/promp_weights", "/hexo/adaptation", "/hexo/sim/ground_truth",
-                "/hexo/status", "/hexo/command_sent", "/diagnostics")
 
 
 class FoxgloveBridgeNode(Node):
@@ -57,7 +54,7 @@ class FoxgloveBridgeNode(Node):
         p = {x.name: x.value for x in self.declare_parameters("", [
             ("host", DEFAULT_HOST, D(description="interface to listen on (127.0.0.1; 0.0.0.0 = all)", read_only=True)),
             ("port", DEFAULT_PORT, D(description="TCP port (0 = any free port)", read_only=True)),
-            ("topics", list(GRAPH_TOPICS), D(description="topics carried", read_only=True)),
+            ("topics", list(GRAPH), D(description="topics carried", read_only=True)),
             ("all_topics", False, D(description="carry every discovered topic", read_only=True)),
             ("poll_period", 0.2, D(description="s between discovery passes (steady clock)", read_only=True)),
         ])}
@@ -69,7 +66,7 @@ class FoxgloveBridgeNode(Node):
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.forwarded: collections.Counter = collections.Counter()
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", graph_qos.RELIABLE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, graph_qos.RELIABLE)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(max(float(p["poll_period"]), 0.02), self.guard.wrap(self.upkeep), clock=steady)
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics), clock=steady)

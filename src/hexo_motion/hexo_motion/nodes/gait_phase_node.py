@@ -40,6 +40,7 @@ from hexo_common.node_main import run_node
 from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.timeconv import to_sec, to_stamp
+from hexo_common.topics import DIAGNOSTICS, GAIT_EVENTS, GAIT_PHASE, SHOE_FORCES
 from hexo_msgs.msg import GaitEvent as GaitEventMsg
 from hexo_msgs.msg import GaitPhase, ShoeForces
 
@@ -52,9 +53,9 @@ from .ros_util import diagnostic, now_sec
 
 _DS = DetectorSettings
 PARAMS = ParamTable([
-    Param("shoe_topic", "/hexo/shoe_forces", "hexo_msgs/ShoeForces in"),
-    Param("phase_topic", "/hexo/gait_phase", "hexo_msgs/GaitPhase out"),
-    Param("events_topic", "/hexo/gait_events", "hexo_msgs/GaitEvent out"),
+    Param("shoe_topic", SHOE_FORCES, "hexo_msgs/ShoeForces in"),
+    Param("phase_topic", GAIT_PHASE, "hexo_msgs/GaitPhase out"),
+    Param("events_topic", GAIT_EVENTS, "hexo_msgs/GaitEvent out"),
     Param.of(_DS, "body_weight", none_value=0.0, unit="N", low=0.0, high=5000.0,
              description="body weight the thresholds are relative to (0 = calibrate from the stance peaks)"),
     Param.of(_DS, "on_fraction", description="heel-strike threshold, fraction of body weight", low=0.01, high=1.0),
@@ -121,7 +122,7 @@ class GaitPhaseNode(Node):
         self.last_jump = ""
         self.pub_phase = self.create_publisher(GaitPhase, par["phase_topic"], qos.SENSOR)
         self.pub_event = self.create_publisher(GaitEventMsg, par["events_topic"], qos.RELIABLE_DEEP)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE_DEEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos.RELIABLE_DEEP)
         self.create_subscription(ShoeForces, par["shoe_topic"], self.guard.wrap(self.on_shoes), qos.sensor_stream())
         self.create_timer(self.stale_timeout / 2, self.guard.wrap(self.on_watch))
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))

@@ -54,6 +54,7 @@ from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import sign_message, signer_from_node
 from hexo_common.signing import LINK_ADAPTER
 from hexo_common.timeconv import to_sec
+from hexo_common.topics import ADAPTATION, DIAGNOSTICS, GAIT_EVENTS, JOINT_STATES, PROMP_WEIGHTS
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -74,10 +75,10 @@ PARAMS = ParamTable([
     Param("resume", True, "restore the adaptation from state_file at start when it exists"),
     Param("cost_mode", COST_MODES[0], "tracking (paper Eq. 13-14) or interaction_torque (black box)",
           choices=COST_MODES),
-    Param("joint_states_topic", "/hexo/joint_states", "sensor_msgs/JointState in (effort = interaction torque)"),
-    Param("events_topic", "/hexo/gait_events", "hexo_msgs/GaitEvent in (accepted heel strikes close a cycle)"),
-    Param("weights_topic", "/hexo/promp_weights", "hexo_msgs/ProMPWeights out (signed)"),
-    Param("report_topic", "/hexo/adaptation", "hexo_msgs/AdaptationReport out"),
+    Param("joint_states_topic", JOINT_STATES, "sensor_msgs/JointState in (effort = interaction torque)"),
+    Param("events_topic", GAIT_EVENTS, "hexo_msgs/GaitEvent in (accepted heel strikes close a cycle)"),
+    Param("weights_topic", PROMP_WEIGHTS, "hexo_msgs/ProMPWeights out (signed)"),
+    Param("report_topic", ADAPTATION, "hexo_msgs/AdaptationReport out"),
     Param("num_rollouts", AdapterConfig().pibb.num_rollouts, "PI^BB rollouts K per iteration", low=2, high=10000),
     Param.of(_AC, "num_steps", description="phase steps E a cycle is resampled to", low=2, high=10000),
     Param.of(_AC, "iterations_per_cycle", description="PI^BB iterations per heel strike", low=1, high=1000),
@@ -166,7 +167,7 @@ class PibbAdapterNode(Node):
         self.version = sum(a.updates for a in self.core.tracking.values())
         self.pub_w = self.create_publisher(ProMPWeights, par["weights_topic"], qos.RELIABLE_DEEP)
         self.pub_report = self.create_publisher(AdaptationReport, par["report_topic"], qos.RELIABLE_DEEP)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE_DEEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos.RELIABLE_DEEP)
         self.create_subscription(JointState, par["joint_states_topic"], self.guard.wrap(self.on_joints),
                                  qos.sensor_stream())
         self.create_subscription(GaitEvent, par["events_topic"], self.guard.wrap(self.on_event), qos.RELIABLE_DEEP)

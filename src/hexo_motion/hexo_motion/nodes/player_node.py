@@ -36,6 +36,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from hexo_common import qos as graph_qos
 from hexo_common.timeconv import ns_to_stamp
+from hexo_common.topics import COMMAND_SENT, PROMP_WEIGHTS, REFERENCE
 
 from ..bag import qos as bag_qos
 from ..bag.reader import BagReadError, BagReader, message_class
@@ -43,7 +44,7 @@ from ..bag.reader import BagReadError, BagReader, message_class
 EXIT_OK, EXIT_UNREADABLE, EXIT_BROKEN = 0, 1, 2
 
 #: Topics that command the exoskeleton (or record what was commanded): not played by default.
-COMMAND_TOPICS = frozenset({"/hexo/reference", "/hexo/promp_weights", "/hexo/command_sent"})
+COMMAND_TOPICS = frozenset({REFERENCE, PROMP_WEIGHTS, COMMAND_SENT})
 #: Message types that command the exoskeleton, on whatever topic: not played by default.
 COMMAND_TYPES = frozenset({"hexo_msgs/msg/JointReference", "hexo_msgs/msg/ProMPWeights",
                            "hexo_msgs/msg/JointCommand"})

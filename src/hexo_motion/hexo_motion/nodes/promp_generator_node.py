@@ -45,6 +45,7 @@ from hexo_common.ros_limits import declare_joint_limits
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
 from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
+from hexo_common.topics import DIAGNOSTICS, GAIT_PHASE, PROMP_WEIGHTS, REFERENCE, REFERENCE_PREVIEW
 from hexo_msgs.msg import GaitPhase, JointReference, ProMPWeights
 
 from ..core import promp_io
@@ -55,10 +56,10 @@ _RG = ReferenceGenerator
 PARAMS = ParamTable([
     Param("model_file", "", "ProMP model file written by hexo-learn (required)"),
     Param("rate", 500.0, "reference rate; the envelope's sample period is 1/rate", unit="Hz", low=50.0, high=2000.0),
-    Param("phase_topic", "/hexo/gait_phase", "hexo_msgs/GaitPhase in"),
-    Param("weights_topic", "/hexo/promp_weights", "hexo_msgs/ProMPWeights in (signed)"),
-    Param("reference_topic", "/hexo/reference", "hexo_msgs/JointReference out (signed)"),
-    Param("preview_topic", "/hexo/reference_preview", "trajectory_msgs/JointTrajectory out, one cycle ahead"),
+    Param("phase_topic", GAIT_PHASE, "hexo_msgs/GaitPhase in"),
+    Param("weights_topic", PROMP_WEIGHTS, "hexo_msgs/ProMPWeights in (signed)"),
+    Param("reference_topic", REFERENCE, "hexo_msgs/JointReference out (signed)"),
+    Param("preview_topic", REFERENCE_PREVIEW, "trajectory_msgs/JointTrajectory out, one cycle ahead"),
     Param("preview_points", 50, "samples of the one-cycle preview", low=2, high=1000),
     Param.of(_RG, "blend_phase", description="fraction of a cycle over which hand-overs are blended",
              low=0.001, high=0.999),
@@ -95,7 +96,7 @@ class PrompGeneratorNode(Node):
         self.preview_points = int(p["preview_points"])
         self.pub_ref = self.create_publisher(JointReference, p["reference_topic"], qos.RELIABLE)
         self.pub_preview = self.create_publisher(JointTrajectory, p["preview_topic"], qos.RELIABLE)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.RELIABLE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos.RELIABLE)
         self.create_subscription(GaitPhase, p["phase_topic"], self.on_phase, qos.SENSOR)
         self.create_subscription(ProMPWeights, p["weights_topic"], self.on_weights, qos.RELIABLE)
         self.supervisor_timeout = float(p["supervisor_timeout"])

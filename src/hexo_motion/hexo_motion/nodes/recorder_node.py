@@ -49,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hexo_common import qos as graph_qos
+from hexo_common.topics import DIAGNOSTICS
 
 from ..bag import qos as bag_qos
 from ..bag.reader import message_class
@@ -146,7 +147,7 @@ class RecorderNode(Node):
         self._stop_writer = threading.Event()
         self._thread = threading.Thread(target=self._drain_loop, name="bag-writer", daemon=True)
         self._thread.start()
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", graph_qos.RELIABLE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, graph_qos.RELIABLE)
         self.guard.wrap(self.discover)()
         # Discovery runs on the steady clock: with use_sim_time a ROS-clock timer would not fire
         # until /clock flows, so topics published before that would be missed.

@@ -50,15 +50,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from hexo_common.joints import LEGS
+from hexo_common.topics import FOOT_IMU, JOINT_STATES, SHOE_FORCES
 
 from ..datasets import gait_data
 from .shoe_model import shoe_forces
 
 JOINT_NAMES = ("left_hip", "left_knee", "right_hip", "right_knee")
-TOPIC_JOINTS = "/hexo/joint_states"
-TOPIC_SHOES = "/hexo/shoe_forces"
-TOPIC_EVENTS = "/hexo/gait_events"
-TOPIC_FOOT_IMU = {leg: f"/hexo/foot_imu/{leg}" for leg in LEGS}
 IMPORTER_VERSION = "2"
 DEFAULT_CACHE = ".cache/bags"
 
@@ -369,7 +366,7 @@ def write_walk(walk: Walk, bag_dir, source_file, start_time: float = 0.0) -> pat
             m.name = list(JOINT_NAMES)
             m.position = [float(x) for x in pos[i]]
             return serialize_message(m)
-        streams.append((t_ns, TOPIC_JOINTS, joint, "sensor_msgs/msg/JointState"))
+        streams.append((t_ns, JOINT_STATES, joint, "sensor_msgs/msg/JointState"))
     forces = shoe_forces(walk.shoe_time_s, walk.stance, walk.body_mass_kg * GRAVITY)
     f_ns = _ns(walk.shoe_time_s, start_time)
 
@@ -381,7 +378,7 @@ def write_walk(walk: Walk, bag_dir, source_file, start_time: float = 0.0) -> pat
         _stamp(m.left_stamp, int(f_ns[i]))
         _stamp(m.right_stamp, int(f_ns[i]))
         return serialize_message(m)
-    streams.append((f_ns, TOPIC_SHOES, shoe, "hexo_msgs/msg/ShoeForces"))
+    streams.append((f_ns, SHOE_FORCES, shoe, "hexo_msgs/msg/ShoeForces"))
     for leg, imu in walk.foot_imu.items():
         i_ns = _ns(imu.time_s, start_time)
 
@@ -401,7 +398,7 @@ def write_walk(walk: Walk, bag_dir, source_file, start_time: float = 0.0) -> pat
                 q = imu.orientation[i]
                 m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z = (float(x) for x in q)
             return serialize_message(m)
-        streams.append((i_ns, TOPIC_FOOT_IMU[leg], foot, "sensor_msgs/msg/Imu"))
+        streams.append((i_ns, FOOT_IMU[leg], foot, "sensor_msgs/msg/Imu"))
 
     bag_dir = pathlib.Path(bag_dir)
     with Rosbag2McapWriter(bag_dir, custom_data=walk.custom_data(pathlib.Path(source_file), start_time),

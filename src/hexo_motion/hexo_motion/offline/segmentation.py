@@ -28,11 +28,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from hexo_common.timeconv import to_sec
 from hexo_common.joints import LEGS, leg_joints
+from hexo_common.topics import GAIT_EVENTS, JOINT_STATES, SHOE_FORCES
 
 from ..core.cycles import phase_from_times, resample_cycle
 from ..core.gait_event_detection import DetectorSettings, leg_event_tracker
 from ..core.online_adapter import AdapterConfig, CycleRejected, validate_cycle
-from .importer import JOINT_NAMES, TOPIC_EVENTS, TOPIC_JOINTS, TOPIC_SHOES, read_custom_data
+from .importer import JOINT_NAMES, read_custom_data
 
 
 class WalkReadError(ValueError):
@@ -79,7 +80,7 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
 
     path = pathlib.Path(path)
     reader = BagReader(path)
-    wanted = [TOPIC_JOINTS, TOPIC_SHOES, TOPIC_EVENTS]
+    wanted = [JOINT_STATES, SHOE_FORCES, GAIT_EVENTS]
     jt, jq, je = [], [], []
     shoe_rows = []
     strikes = {leg: [] for leg in LEGS}
@@ -88,12 +89,12 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
     for bm, msg in reader.typed_messages(wanted):
         if msg is None:
             continue
-        if bm.topic == TOPIC_JOINTS:
+        if bm.topic == JOINT_STATES:
             if names_seen != tuple(msg.name):
                 names_seen = tuple(msg.name)
                 missing = [j for j in joint_names if j not in names_seen]
                 if missing:
-                    raise WalkReadError(f"{path}: joint states on {TOPIC_JOINTS} lack joint(s) {missing} "
+                    raise WalkReadError(f"{path}: joint states on {JOINT_STATES} lack joint(s) {missing} "
                                         f"(have {list(names_seen)})")
                 order = [names_seen.index(j) for j in joint_names]
             pos = msg.position
@@ -103,15 +104,15 @@ def read_walk(path, joint_names=JOINT_NAMES) -> BagWalk:
             jq.append([pos[i] for i in order])
             eff = msg.effort
             je.append([eff[i] for i in order] if len(eff) == len(names_seen) else [math.nan] * len(order))
-        elif bm.topic == TOPIC_SHOES:
+        elif bm.topic == SHOE_FORCES:
             shoe_rows.append((to_sec(msg.left_stamp) or to_sec(msg.header.stamp), msg.left_heel, msg.left_forefoot,
                               to_sec(msg.right_stamp) or to_sec(msg.header.stamp), msg.right_heel, msg.right_forefoot))
-        elif bm.topic == TOPIC_EVENTS:
+        elif bm.topic == GAIT_EVENTS:
             leg = msg.leg if msg.leg in LEGS else None
             if leg and msg.type == 0 and msg.accepted:
                 strikes[leg].append((to_sec(msg.event_time), bool(getattr(msg, "cycle_valid", True)), msg.reason))
     if not jt:
-        raise WalkReadError(f"{path}: no joint states on {TOPIC_JOINTS} (nothing to learn from or evaluate)")
+        raise WalkReadError(f"{path}: no joint states on {JOINT_STATES} (nothing to learn from or evaluate)")
     t = np.asarray(jt)
     q = np.asarray(jq, dtype=float)
     e = np.asarray(je, dtype=float)
@@ -168,8 +169,8 @@ def detect_cycles(walk: BagWalk, settings: DetectorSettings = DetectorSettings()
             for (t0, _v0, _r0), (t1, v1, r1) in zip(st[:-1], st[1:]):
                 spans[leg].append(CycleSpan(leg, len(spans[leg]) + 1, t0, t1, v1, r1))
     else:
-        raise WalkReadError(f"{walk.path}: neither shoe forces on {TOPIC_SHOES} nor gait events on "
-                            f"{TOPIC_EVENTS}: cannot segment gait cycles")
+        raise WalkReadError(f"{walk.path}: neither shoe forces on {SHOE_FORCES} nor gait events on "
+                            f"{GAIT_EVENTS}: cannot segment gait cycles")
     return spans, source
 
 

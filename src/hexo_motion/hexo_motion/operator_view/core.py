@@ -39,18 +39,20 @@ import numpy as np
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 from hexo_common.joints import LEGS, leg_of  # noqa: E402  (re-exported for the view)
 from hexo_common.timeconv import to_sec  # noqa: E402
+from hexo_common.topics import (ADAPTATION, COMMAND_SENT, DIAGNOSTICS, GAIT_EVENTS, GAIT_PHASE, JOINT_STATES,
+                                PROMP_WEIGHTS, REFERENCE, STATUS)
 
 #: kind -> (default topic, ROS type name): what the node subscribes to and the bag view reads.
 TOPICS = {
-    "joint_state": ("/hexo/joint_states", "sensor_msgs/msg/JointState"),
-    "reference": ("/hexo/reference", "hexo_msgs/msg/JointReference"),
-    "phase": ("/hexo/gait_phase", "hexo_msgs/msg/GaitPhase"),
-    "gait_event": ("/hexo/gait_events", "hexo_msgs/msg/GaitEvent"),
-    "adaptation": ("/hexo/adaptation", "hexo_msgs/msg/AdaptationReport"),
-    "weights": ("/hexo/promp_weights", "hexo_msgs/msg/ProMPWeights"),
-    "status": ("/hexo/status", "hexo_msgs/msg/ExoStatus"),
-    "command_sent": ("/hexo/command_sent", "hexo_msgs/msg/JointCommand"),
-    "diagnostics": ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+    "joint_state": (JOINT_STATES, "sensor_msgs/msg/JointState"),
+    "reference": (REFERENCE, "hexo_msgs/msg/JointReference"),
+    "phase": (GAIT_PHASE, "hexo_msgs/msg/GaitPhase"),
+    "gait_event": (GAIT_EVENTS, "hexo_msgs/msg/GaitEvent"),
+    "adaptation": (ADAPTATION, "hexo_msgs/msg/AdaptationReport"),
+    "weights": (PROMP_WEIGHTS, "hexo_msgs/msg/ProMPWeights"),
+    "status": (STATUS, "hexo_msgs/msg/ExoStatus"),
+    "command_sent": (COMMAND_SENT, "hexo_msgs/msg/JointCommand"),
+    "diagnostics": (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
 }
 
 # ExoStatus modes (msg/ExoStatus.msg), JointReference / JointCommand status and mode values.
