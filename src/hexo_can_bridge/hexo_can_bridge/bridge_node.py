@@ -67,21 +67,21 @@ PARAMS = ParamTable([
     Param("dbc_file", "", "the bus's DBC file ('' = the installed config/hexo.dbc)"),
     Param("mapping_file", "", "frame <-> joint/sensor mapping ('' = the installed config/can_mapping.yaml)"),
     Param.of(BridgeCore, "stale_timeout", description="diagnostics: a cyclic frame without a valid frame "
-             "for longer is stale", unit="s", low=0.001, high=10.0),
+             "for longer is stale", unit="s", low=0.001, high=3600.0),
     Param.of(BridgeCore, "watchdog_timeout", description="no valid reference for longer -> safe stop "
-             "REFERENCE_TIMEOUT", unit="s", low=0.001, high=10.0),
+             "REFERENCE_TIMEOUT", unit="s", low=0.001, high=3600.0),
     Param.of(CommandWatchdog, "sensor_timeout", description="an encoder/torque frame of a joint older -> safe "
-             "stop SENSOR_STALE (checked every command tick)", unit="s", low=0.001, high=10.0),
+             "stop SENSOR_STALE (checked every command tick)", unit="s", low=0.001, high=3600.0),
     Param.of(CommandWatchdog, "frozen_repeats", description="consecutive repeats of a sensor frame's counter "
              "-> safe stop SENSOR_FROZEN", low=1, high=1000),
     Param.of(CommandWatchdog, "tracking_error_max", description="|commanded - measured| above this for "
              "tracking_error_time -> safe stop TRACKING_ERROR", unit="rad", low=0.001, high=10.0),
     Param.of(CommandWatchdog, "tracking_error_time", description="how long the tracking error may exceed "
-             "tracking_error_max", unit="s", low=0.0, high=60.0),
+             "tracking_error_max", unit="s", low=0.0, high=3600.0),
     Param.of(CommandWatchdog, "reference_max_age", description="references stamped longer ago are rejected "
-             "(stale_stamp); the most a reference is extrapolated by its velocity", unit="s", low=0.001, high=10.0),
+             "(stale_stamp); the most a reference is extrapolated by its velocity", unit="s", low=0.001, high=3600.0),
     Param.of(CommandWatchdog, "reference_future_tolerance", description="references stamped further in the "
-             "future are rejected (future_stamp)", unit="s", low=0.0, high=10.0),
+             "future are rejected (future_stamp)", unit="s", low=0.0, high=3600.0),
     Param.of(verifier_from_node, "max_age", name="signature_max_age", description="oldest accepted signature "
              "timestamp (wall clock)", unit="s", low=0.001, high=3600.0),
     Param.of(verifier_from_node, "future_tolerance", name="signature_future_tolerance", description="newest "
