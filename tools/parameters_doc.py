@@ -21,6 +21,7 @@ NODES = [("hexo_can_bridge", "can_bridge", "hexo_can_bridge.bridge_node"),
          ("hexo_motion", "pibb_adapter", "hexo_motion.nodes.pibb_adapter_node"),
          ("hexo_motion", "base_heartbeat", "hexo_motion.nodes.base_heartbeat_node"),
          ("hexo_motion", "operator_view", "hexo_motion.nodes.operator_view_node"),
+         ("hexo_motion", "foxglove_bridge", "hexo_motion.nodes.foxglove_bridge_node"),
          ("hexo_sim_node", "sim", "hexo_sim_node.sim_node")]
 
 

@@ -163,3 +163,92 @@ def test_gait_phase_node_refuses_a_bad_override(ros_context):
 
     with pytest.raises(ParameterError, match="min_force"):
         GaitPhaseNode(context=ros_context, parameter_overrides=[Parameter("min_force", value=6000.0)])
+
+
+# ------------------------------------------------------------------ list-of-strings parameters
+def test_a_string_list_parameter():
+    p = Param("topics", ["/a", "/b"], "topics carried")
+    assert p.kind == "str_list" and p.default == ("/a", "/b")        # kept immutable
+    assert p.check(("/c",)) == ["/c"] and p.check([]) == []           # values are lists
+    assert p.summary() == "topics (['/a', '/b']): topics carried"
+    with pytest.raises(ParameterError, match=r"parameter topics: expected a list of strings, got str '/a'"):
+        p.check("/a")
+    with pytest.raises(ParameterError, match="expected a list of strings"):
+        p.check(["/a", 3])
+    with pytest.raises(ParameterError, match="parameter topics: entry 1 is an empty string"):
+        p.check(["/a", ""])
+    assert ParamTable([p]).check_values({"topics": "/a"}) == ["topics: expected a list of strings, got str '/a'"]
+    with pytest.raises(TypeError, match="non-empty list of strings"):
+        Param("x", [], "an empty default has no ROS type")
+    with pytest.raises(TypeError, match="non-empty list of strings"):
+        Param("x", [1, 2], "not strings")
+    with pytest.raises(TypeError, match="a range needs a number"):
+        Param("x", ["a"], "x", low=0)
+    with pytest.raises(TypeError, match="choices need a string parameter"):
+        Param("x", ["a"], "x", choices=("a",))
+    with pytest.raises(ValueError, match="default of x: entry 0 is an empty string"):
+        Param("x", [""], "x")
+
+
+def test_a_string_list_over_a_real_node(ros_context):
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+
+    from hexo_common.ros_parameters import declare_parameters
+
+    table = ParamTable([Param("topics", ("/a", "/b"), "topics", runtime=True)])
+    node = _node(ros_context, overrides=[Parameter("topics", value=["/x"])])
+    applied = []
+    try:
+        params = declare_parameters(node, table, on_change=applied.append)
+        assert params["topics"] == ["/x"]                               # the override, as a list
+        d = node.describe_parameters(["topics"])[0]
+        assert d.type == ParameterType.PARAMETER_STRING_ARRAY and not d.read_only
+        r = node.set_parameters([Parameter("topics", value=["/c", ""])])[0]
+        assert not r.successful and r.reason == "parameter topics: entry 1 is an empty string"
+        r = node.set_parameters([Parameter("topics", value=["/c", "/d"])])[0]
+        assert r.successful, r.reason
+        assert params["topics"] == ["/c", "/d"] and applied == [{"topics": ["/c", "/d"]}]
+    finally:
+        node.destroy_node()
+    node = _node(ros_context, "param_probe2")
+    try:
+        assert declare_parameters(node, table)["topics"] == ["/a", "/b"]  # the default, as a list
+    finally:
+        node.destroy_node()
+
+
+def test_foxglove_bridge_table(ros_context):
+    """The Foxglove bridge's table (without starting its endpoint): descriptors, ranges, the
+    topics as a string array of absolute names, every parameter read-only."""
+    pytest.importorskip("hexo_msgs")
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+
+    from hexo_common.ros_parameters import declare_parameters
+    from hexo_common.topics import GRAPH
+    from hexo_motion.nodes.foxglove_bridge_node import PARAMS, _check_topics
+
+    assert {p.name: p.default for p in PARAMS} == {"host": "127.0.0.1", "port": 8765, "topics": tuple(GRAPH),
+                                                   "all_topics": False, "poll_period": 0.2}
+    assert all(p.read_only for p in PARAMS)
+    assert PARAMS.check_values({"port": 70000, "poll_period": 0.0}) == [
+        "port: 70000 is above the allowed range [0, 65535]", "poll_period: 0.0 s is below the allowed range [0.02, 10.0] s"]
+    node = _node(ros_context, "foxglove_probe")
+    try:
+        p = declare_parameters(node, PARAMS, validate=_check_topics)
+        assert p["topics"] == list(GRAPH) and p["port"] == 8765
+        d = {x.name: x for x in node.describe_parameters(["port", "topics", "poll_period"])}
+        assert d["port"].integer_range[0].from_value == 0 and d["port"].integer_range[0].to_value == 65535
+        assert d["topics"].type == ParameterType.PARAMETER_STRING_ARRAY and d["topics"].read_only
+        assert d["poll_period"].floating_point_range[0].from_value == 0.02
+        r = node.set_parameters([Parameter("topics", value=["/hexo/status"])])[0]
+        assert not r.successful and "read-only" in r.reason
+    finally:
+        node.destroy_node()
+    node = _node(ros_context, "foxglove_probe2", overrides=[Parameter("topics", value=["/hexo/status", "hexo/imu"])])
+    try:
+        with pytest.raises(ParameterError, match="parameter topics: not an absolute topic name: hexo/imu"):
+            declare_parameters(node, PARAMS, validate=_check_topics)
+    finally:
+        node.destroy_node()

@@ -13,10 +13,12 @@ field or a callable's keyword argument), so the table never restates a core defa
         Param("model_file", "", "ProMP model file (required)"),
     ])
 
-Types follow the default: bool, int, float (an int value is accepted and converted), str. A
-default of None takes `none_value=` (the ROS value that means None, e.g. body_weight 0.0 =
-calibrate); `to_config` maps it back. ROS-free: `ros_parameters.declare_parameters` declares
-the table on a node.
+Types follow the default: bool, int, float (an int value is accepted and converted), str, or a
+non-empty list/tuple of str ('str_list', a ROS string array: every entry a non-empty string; the
+default is kept as a tuple, values are lists; an empty default is refused because ROS could not
+tell its type). A default of None takes `none_value=` (the ROS value that means None, e.g.
+body_weight 0.0 = calibrate); `to_config` maps it back. ROS-free: `ros_parameters.declare_parameters`
+declares the table on a node.
 """
 from __future__ import annotations
 
@@ -50,10 +52,15 @@ class Param:
     none_value: Any = _NO_NONE
 
     def __post_init__(self):
-        if isinstance(self.default, (list, tuple, dict)) or self.default is None:
+        if isinstance(self.default, (list, tuple)):
+            if not self.default or not all(isinstance(v, str) for v in self.default):
+                raise TypeError(f"parameter {self.name}: unsupported default {self.default!r} (a list "
+                                "default is a non-empty list of strings: ROS cannot type an empty one)")
+            object.__setattr__(self, "default", tuple(self.default))     # frozen: no shared mutable default
+        elif isinstance(self.default, dict) or self.default is None:
             raise TypeError(f"parameter {self.name}: unsupported default {self.default!r} "
-                            "(bool, int, float or str; a None default needs none_value=)")
-        if self.kind == "str" and (self.low is not None or self.high is not None):
+                            "(bool, int, float, str or a list of str; a None default needs none_value=)")
+        if self.kind in ("str", "str_list") and (self.low is not None or self.high is not None):
             raise TypeError(f"parameter {self.name}: a range needs a number")
         if self.choices and self.kind != "str":
             raise TypeError(f"parameter {self.name}: choices need a string parameter")
@@ -96,15 +103,23 @@ class Param:
     # ---------------------------------------------------------------- typing and checks
     @property
     def kind(self) -> str:
-        """'bool', 'int', 'float' or 'str' (from the default's type)."""
-        for t, k in ((bool, "bool"), (int, "int"), (float, "float"), (str, "str")):
+        """'bool', 'int', 'float', 'str' or 'str_list' (from the default's type)."""
+        for t, k in ((bool, "bool"), (int, "int"), (float, "float"), (str, "str"), (tuple, "str_list")):
             if isinstance(self.default, t):
                 return k
         raise TypeError(f"parameter {self.name}: unsupported type {type(self.default).__name__}")
 
     def problem(self, value) -> Optional[str]:
-        """None when `value` is acceptable, else '<name>: <reason>' (type, finiteness, range, choice)."""
+        """None when `value` is acceptable, else '<name>: <reason>' (type, finiteness, range, choice;
+        for a str_list: a list or tuple whose entries are all non-empty strings)."""
         k = self.kind
+        if k == "str_list":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                return f"{self.name}: expected a list of strings, got {type(value).__name__} {value!r}"
+            empty = [i for i, v in enumerate(value) if not v]
+            if empty:
+                return f"{self.name}: entry {empty[0]} is an empty string"
+            return None
         if k == "bool":
             ok = isinstance(value, bool)
         elif k == "int":
@@ -128,12 +143,29 @@ class Param:
         return None
 
     def check(self, value):
-        """`value` converted to the parameter's type (int -> float for a float); raises
-        ParameterError naming the parameter otherwise."""
+        """`value` converted to the parameter's type (int -> float for a float, a list for a
+        str_list); raises ParameterError naming the parameter otherwise."""
         problem = self.problem(value)
         if problem:
             raise ParameterError(f"parameter {problem}")
-        return float(value) if self.kind == "float" else value
+        return self.converted(value)
+
+    def converted(self, value):
+        """An accepted `value` as the node gets it: a float for a float, a list for a str_list."""
+        if self.kind == "float":
+            return float(value)
+        if self.kind == "str_list":
+            return list(value)
+        return value
+
+    @property
+    def ros_default(self):
+        """The default as declared on a ROS node (a str_list as a list, as ROS hands values back)."""
+        return list(self.default) if self.kind == "str_list" else self.default
+
+    def shown_default(self) -> str:
+        """The default as docs and `--help` show it (a str_list as a list)."""
+        return repr(self.ros_default)
 
     def to_config(self, value):
         """The config dataclass's value of ROS value `value` (none_value -> None)."""
@@ -151,7 +183,7 @@ class Param:
         ch = f", one of {'|'.join(self.choices)}" if self.choices else ""
         unit = f" {self.unit}" if self.unit else ""
         rw = "" if self.read_only else ", settable at run time"
-        return f"{self.name} ({self.default!r}{unit}{rng}{ch}{rw}): {self.description}"
+        return f"{self.name} ({self.shown_default()}{unit}{rng}{ch}{rw}): {self.description}"
 
 
 class ParamTable:
@@ -224,7 +256,7 @@ def markdown_table(params: Iterable[Param]) -> str:
             rng = f"[{'' if p.low is None else p.low}, {'' if p.high is None else p.high}]"
         else:
             rng = ""
-        default = f"`{p.default!r}`" if p.default != "" else "`''`"
+        default = f"`{p.shown_default()}`" if p.default != "" else "`''`"
         text = p.description.replace("|", "\\|")
         lines.append(f"| `{p.name}` | {default} | {p.unit} | {rng} | {'yes' if p.runtime else ''} | {text} |")
     return "\n".join(lines)

@@ -7,7 +7,8 @@
 What `declare_parameters` does:
 * declares every Param with its default and a ParameterDescriptor: description (with the unit),
   FloatingPointRange / IntegerRange where the Param has a range, read_only unless `runtime=True`;
-  float parameters are dynamically typed so `-p rate:=2` (an int) is accepted and converted;
+  float parameters are dynamically typed so `-p rate:=2` (an int) is accepted and converted; a
+  'str_list' Param is a STRING_ARRAY (`-p topics:="[/a, /b]"`), every entry a non-empty string;
 * checks the declared values (overrides from `-p`, a params file or `parameter_overrides`):
   type, finiteness, range, choices, then `validate(values)` for cross-parameter rules; a bad value
   raises ParameterError naming the parameter (the node's main exits 2 with that message);
@@ -24,7 +25,8 @@ from __future__ import annotations
 import sys
 from typing import Any, Callable, Optional
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
 
 from .parameters import Param, ParameterError, ParamTable
 
@@ -49,6 +51,9 @@ def descriptor(p: Param) -> ParameterDescriptor:
     elif p.kind == "int" and (p.low is not None or p.high is not None):
         d.integer_range = [IntegerRange(from_value=int(p.low) if p.low is not None else _INT_MIN,
                                         to_value=int(p.high) if p.high is not None else _INT_MAX)]
+    elif p.kind == "str_list":
+        d.type = ParameterType.PARAMETER_STRING_ARRAY   # (rclpy infers the same from the default)
+        d.additional_constraints = "a list of non-empty strings"
     return d
 
 
@@ -80,7 +85,7 @@ class NodeParameters:
             problem = spec.problem(par.value)
             if problem:
                 return SetParametersResult(successful=False, reason=f"parameter {problem}")
-            changes[par.name] = float(par.value) if spec.kind == "float" else par.value
+            changes[par.name] = spec.converted(par.value)
         if not changes:
             return SetParametersResult(successful=True)
         if self.validate is not None:
@@ -108,7 +113,7 @@ def declare_parameters(node, table, *, validate: Optional[Callable[[dict], Optio
     out = NodeParameters(node, table, validate, on_change)
     for p in table:
         try:
-            value = node.declare_parameter(prefix + p.name, p.default, descriptor(p)).value
+            value = node.declare_parameter(prefix + p.name, p.ros_default, descriptor(p)).value
         except ParameterException as err:      # wrong type or outside the range, from rclpy
             raise ParameterError(f"parameter {prefix + p.name}: {err}") from None
         out.values[p.name] = p.check(value)

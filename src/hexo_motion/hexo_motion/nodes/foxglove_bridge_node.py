@@ -7,14 +7,14 @@ hexo_motion/foxglove/endpoint.py), so the layout config/foxglove/hexo.json works
     foxglove_bridge [--ros-args -p host:=127.0.0.1 -p port:=8765 -p topics:="[/hexo/status]"
                      -p all_topics:=false -p use_sim_time:=true]
 
-Parameters:
+Parameters (the table PARAMS, all read-only; docs/parameters.md):
   host (127.0.0.1)   interface to listen on; "0.0.0.0" (all interfaces) only when you mean it: the
                      endpoint has no authentication and shows everything it carries
-  port (8765)        TCP port (0 = any free port; the chosen one is logged)
-  topics             topics carried (default hexo_common.topics.GRAPH); each is advertised once it has a
-                     publisher (its type is then known)
+  port (8765, [0, 65535])   TCP port (0 = any free port; the chosen one is logged)
+  topics             topics carried (default hexo_common.topics.GRAPH; absolute names, each starting
+                     with "/"); each is advertised once it has a publisher (its type is then known)
   all_topics (false) carry every topic discovered instead
-  poll_period (0.2 s, steady clock)   topic discovery and subscription upkeep
+  poll_period (0.2 s, [0.02, 10] s, steady clock)   topic discovery and subscription upkeep
 
 Data path: a topic's DDS subscription (raw=True: serialized CDR, never deserialized) exists only
 while a Foxglove client is subscribed to its channel, so an idle endpoint costs no CPU per message.
@@ -29,7 +29,6 @@ from __future__ import annotations
 import collections
 import sys
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -41,23 +40,31 @@ from ..foxglove.endpoint import DEFAULT_HOST, DEFAULT_PORT, EndpointError, Foxgl
 from .input_guard import InputGuard
 from hexo_common import qos as graph_qos
 from hexo_common.node_main import run_node
+from hexo_common.parameters import Param, ParamTable
+from hexo_common.ros_parameters import declare_parameters
 from hexo_common.topics import DIAGNOSTICS, GRAPH
 
 from .ros_util import diagnostic
 
+PARAMS = ParamTable([
+    Param("host", DEFAULT_HOST, "interface to listen on (127.0.0.1; 0.0.0.0 = all)"),
+    Param("port", DEFAULT_PORT, "TCP port (0 = any free port)", low=0, high=65535),
+    Param("topics", tuple(GRAPH), "topics carried (absolute names)"),
+    Param("all_topics", False, "carry every discovered topic"),
+    Param("poll_period", 0.2, "time between discovery passes (steady clock)", unit="s", low=0.02, high=10.0),
+])
+
+
+def _check_topics(values: dict) -> str | None:
+    """The topics are absolute names: a relative one would never match a discovered topic."""
+    relative = [t for t in values["topics"] if not t.startswith("/")]
+    return f"parameter topics: not an absolute topic name: {', '.join(relative)}" if relative else None
 
 
 class FoxgloveBridgeNode(Node):
     def __init__(self):
         super().__init__("foxglove_bridge")
-        D = ParameterDescriptor
-        p = {x.name: x.value for x in self.declare_parameters("", [
-            ("host", DEFAULT_HOST, D(description="interface to listen on (127.0.0.1; 0.0.0.0 = all)", read_only=True)),
-            ("port", DEFAULT_PORT, D(description="TCP port (0 = any free port)", read_only=True)),
-            ("topics", list(GRAPH), D(description="topics carried", read_only=True)),
-            ("all_topics", False, D(description="carry every discovered topic", read_only=True)),
-            ("poll_period", 0.2, D(description="s between discovery passes (steady clock)", read_only=True)),
-        ])}
+        p = declare_parameters(self, PARAMS, validate=_check_topics).values
         self.wanted = set(p["topics"])
         self.all_topics = bool(p["all_topics"])
         self.guard = InputGuard(self)
@@ -68,7 +75,7 @@ class FoxgloveBridgeNode(Node):
         self.forwarded: collections.Counter = collections.Counter()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, graph_qos.RELIABLE)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(max(float(p["poll_period"]), 0.02), self.guard.wrap(self.upkeep), clock=steady)
+        self.create_timer(p["poll_period"], self.guard.wrap(self.upkeep), clock=steady)
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics), clock=steady)
         self.get_logger().info(f"Foxglove WebSocket endpoint on {self.endpoint.url()} "
                                f"({'all topics' if self.all_topics else f'{len(self.wanted)} topics'})")
