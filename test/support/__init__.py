@@ -16,6 +16,7 @@ why their helpers live here and not next to the tests.
     browser       headless Debian Chromium for the browser tests (chrome, save_screenshot)
     ws_client     an independent Foxglove WebSocket client (FoxgloveClient, decoder)
 
-test/vcan/ keeps its own helpers (test/vcan/vcanutil.py, on sys.path through test/vcan/conftest.py):
-those tests run inside a VM. test/hexo_live_model.py only keeps test/vcan's old import name.
+test/vcan/ keeps its own CAN helpers (test/vcan/vcanutil.py, on sys.path through
+test/vcan/conftest.py): those tests run inside a VM. Their in-process ROS nodes are subclasses of
+listener.Listener. test/hexo_live_model.py only keeps test/vcan's old import name.
 """

@@ -17,6 +17,13 @@ takes (a depth, a QoSProfile), RELIABLE (depth 100: reliable, volatile) or SENSO
 time.monotonic by default, time.time where a test compares them with wall-clock stamps (a
 browser's Date.now()). rclpy is imported when a Listener is made, so importing this module costs
 nothing in a test file that skips without ROS.
+
+For a test node that also publishes or calls services (test/vcan), a subclass passes start=False,
+creates its publishers and clients on `self.node`, then calls `start()` (spinning begins only
+then, as if it had all been created before the executor), runs its own loops with
+`background(target)` (`while self.running: ...`; close() stops and joins them before it destroys
+the node), and calls a service with `call(client, request, timeout)`. raw={topic, ...} keeps a
+topic's messages serialized (bytes; rclpy.serialization.deserialize_message when needed).
 """
 from __future__ import annotations
 
@@ -35,10 +42,13 @@ class Listener:
 
     env: the graph's environment; its ROS_DOMAIN_ID becomes this process's before rclpy starts
     (without it, the process's own ROS_DOMAIN_ID). keep: {topic: n} keeps only the last n messages
-    of a busy topic whose history the test does not need (e.g. /clock)."""
+    of a busy topic whose history the test does not need (e.g. /clock). raw: topics subscribed with
+    raw=True (serialized messages kept). start=False: spin only once `start()` is called."""
+
+    close_timeout = 2.0   # s close() waits for each thread (the spin thread, then background ones)
 
     def __init__(self, topics: dict, *, name: str = "test_listener", env: dict | None = None,
-                 clock=time.monotonic, keep: dict | None = None):
+                 clock=time.monotonic, keep: dict | None = None, raw=(), start: bool = True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import qos_profile_sensor_data
@@ -54,12 +64,31 @@ class Listener:
         self.node = rclpy.create_node(name, context=self.context)
         for topic, (cls, qos) in topics.items():
             qos = qos_profile_sensor_data if isinstance(qos, str) and qos == SENSOR_DATA else qos
-            self.node.create_subscription(cls, topic, lambda m, topic=topic: self._keep(topic, m), qos)
+            self.node.create_subscription(cls, topic, lambda m, topic=topic: self._keep(topic, m), qos,
+                                          raw=topic in raw)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._running = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._background: list[threading.Thread] = []
+        if start:
+            self.start()
+
+    def start(self):
+        """Start spinning (done by the constructor unless start=False)."""
         self._thread.start()
+
+    @property
+    def running(self) -> bool:
+        """True until close(): the condition of a `background` loop."""
+        return self._running and self.context.ok()
+
+    def background(self, target, name: str | None = None) -> threading.Thread:
+        """Run `target` in a daemon thread now; close() waits for it (`while self.running`)."""
+        thread = threading.Thread(target=target, name=name, daemon=True)
+        self._background.append(thread)
+        thread.start()
+        return thread
 
     def _keep(self, topic, msg):
         now = self._clock()
@@ -113,11 +142,23 @@ class Listener:
     def publisher(self, cls, topic: str, qos=10):
         return self.node.create_publisher(cls, topic, qos)
 
+    def call(self, client, request, timeout: float):
+        """The response of service `client` to `request`, or None when the service is not there
+        within `timeout` s or does not answer within `timeout` s more."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        fut = client.call_async(request)
+        if not self.wait_for(fut.done, timeout, 0.05):
+            return None
+        return fut.result()
+
     def close(self):
         if not self._running:
             return
         self._running = False
-        self._thread.join(2.0)
+        for thread in [self._thread, *self._background]:
+            if thread.is_alive():
+                thread.join(self.close_timeout)
         self.executor.shutdown()
         self.node.destroy_node()
         self._rclpy.shutdown(context=self.context)

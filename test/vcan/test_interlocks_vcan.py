@@ -21,6 +21,7 @@ import time
 import pytest
 
 import vcanutil
+from support.listener import Listener as SupportListener
 
 NAMES = ["left_hip", "left_knee", "right_hip", "right_knee"]
 HOME = [0.3, 0.4, 0.2, 0.5]
@@ -112,22 +113,20 @@ class Exo:
         self.sock.close()
 
 
-class Operator:
-    """In-process rclpy node: signed references (or bad ones) at ~100 Hz, the signed reset."""
+class Operator(SupportListener):
+    """In-process rclpy node (support.listener.Listener without subscriptions, spun by a thread):
+    signed references (or bad ones) at ~100 Hz, the signed reset."""
+
+    close_timeout = 5.0
 
     def __init__(self, key_file):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
         from hexo_common.signing import LINK_GENERATOR, LINK_OPERATOR, Signer, load_key
         from hexo_msgs.msg import JointReference
         from hexo_msgs.srv import OperatorReset
 
         self.JointReference, self.OperatorReset = JointReference, OperatorReset
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node("vcan_interlock_operator", context=self.ctx)
-        self.pub = self.node.create_publisher(JointReference, "/hexo/reference", 10)
+        super().__init__({}, name="vcan_interlock_operator", start=False)
+        self.pub = self.publisher(JointReference, "/hexo/reference", 10)
         self.client = self.node.create_client(OperatorReset, "/can_bridge/operator_reset")
         key = load_key(key_file)
         self.ref_signer, self.op_signer = Signer(key, LINK_GENERATOR), Signer(key, LINK_OPERATOR)
@@ -136,20 +135,8 @@ class Operator:
         from hexo_common.ros_signing import sign_message
         # A genuine message recorded now and re-sent later (after newer ones): "replayed".
         self.replay = sign_message(self.ref_signer, self.ref(FAR))
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.threads = [threading.Thread(target=self._spin, daemon=True), threading.Thread(target=self._pub, daemon=True)]
-        for t in self.threads:
-            t.start()
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if not self.ctx.ok():
-                    return
-                raise
+        self.start()
+        self.background(self._pub)
 
     def ref(self, position):
         msg = self.JointReference(joint_names=list(NAMES), position=list(position), velocity=[0.0] * 4,
@@ -160,7 +147,7 @@ class Operator:
     def _pub(self):
         from hexo_common.ros_signing import sign_message
 
-        while self.ctx.ok():
+        while self.running:
             mode = self.mode
             try:
                 if mode in ("signed", "signed+bad"):
@@ -172,7 +159,7 @@ class Operator:
                     self.pub.publish(forged)
                     self.pub.publish(self.replay)                                     # replayed
             except Exception:
-                if not self.ctx.ok():
+                if not self.running:
                     return
                 raise
             time.sleep(max(0.01, 0.004 * vcanutil.timeout_scale()))  # what the slow VM's bridge can take
@@ -185,12 +172,6 @@ class Operator:
         fut = self.client.call_async(sign_message(self.op_signer, self.OperatorReset.Request(reason="vcan test")))
         assert vcanutil.wait_until(fut.done, timeout), "no answer to the operator reset"
         return fut.result()
-
-    def close(self):
-        self.ctx.try_shutdown()
-        for t in self.threads:
-            t.join(timeout=5)
-        self.node.destroy_node()
 
 
 @pytest.fixture(scope="module")
