@@ -30,5 +30,7 @@ setup(
             "hexo-can-bench = hexo_can_bridge.bench:main",
             "hexo-can-budget = hexo_can_bridge.budget:main",
         ],
+        # python-can finds interfaces by this group: can.Bus(interface="hexo_unix", channel=...)
+        "can.interface": ["hexo_unix = hexo_can_bridge.unix_bus:UnixSocketBus"],
     },
 )

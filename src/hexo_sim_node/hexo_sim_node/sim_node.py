@@ -64,6 +64,8 @@ PARAMS = ParamTable([
     Param("start_time", -1.0, "ROS time of simulation time 0 (< 0 = the wall clock at start)", unit="s"),
     Param.of(SimCore, "imu_location", description="where the bus's one IMU sits",
              choices=("pelvis", "left_shank", "right_shank")),
+    Param("drive_command_timeout", 0.0, "the simulated drives' own command timeout (0 = the subject profile's, "
+          "a real drive's firmware value)", unit="s", low=0.0, high=3600.0),
 ])
 
 
@@ -109,10 +111,11 @@ class SimNode(Node):
 
         protocol = Protocol.load(g["dbc_file"] or None, g["mapping_file"] or None)
         try:
-            # On python-can's in-process virtual bus the frames keep the simulator's own timestamps
-            # (the instant each sensor value describes), as kernel timestamps on a real bus would;
-            # without this the virtual bus stamps them at send time, which jitters with CPU load.
-            extra = {"preserve_timestamps": True} if g["interface"] == "virtual" else {}
+            # On python-can's in-process virtual bus and on hexo_unix (hexo_can_bridge.unix_bus) the
+            # frames keep the simulator's own timestamps (the instant each sensor value describes),
+            # as kernel timestamps on a real bus would; without this those buses stamp them at send
+            # time, which jitters with CPU load.
+            extra = {"preserve_timestamps": True} if g["interface"] in ("virtual", "hexo_unix") else {}
             self.bus = can.Bus(interface=g["interface"], channel=g["channel"], **extra)
         except Exception as exc:  # python-can raises several types for a missing interface
             raise OSError(f"cannot open CAN bus interface={g['interface']!r} channel={g['channel']!r}: {exc}") from exc
@@ -121,6 +124,8 @@ class SimNode(Node):
             self.sim = SimCore(subject=g["subject"], seed=int(g["seed"]), bus=self.bus, protocol=protocol, mode=g["mode"],
                                noise_scale=float(g["noise_scale"]), subjects_path=g["subjects_file"] or None,
                                time_offset=self.time_offset, imu_location=g["imu_location"])
+            if g["drive_command_timeout"] > 0:
+                self.sim.exo.params.command_timeout_s = float(g["drive_command_timeout"])
         except Exception:
             self.bus.shutdown()
             raise

@@ -1,0 +1,225 @@
+"""python-can interface ``hexo_unix``: a CAN bus between processes of one machine, over Unix sockets.
+
+Where the kernel has no SocketCAN (this development machine), python-can's ``virtual`` bus only
+joins buses of ONE process, so the simulator and the bridge would have to share a process and
+its GIL. This bus joins processes instead, with CAN's broadcast semantics:
+
+    bus = can.Bus(interface="hexo_unix", channel="demo")     # in the simulator
+    bus = can.Bus(interface="hexo_unix", channel="demo")     # in the bridge, another process
+
+Every bus of a channel sees every frame another bus of that channel sends (not its own, unless
+``receive_own_messages``). A channel is a folder ``<directory>/<channel>/`` (directory: argument,
+else $HEXO_UNIX_CAN_DIR, else ``<tmp>/hexo-unix-can-<uid>``; mode 0700), where each bus listens
+on a SOCK_SEQPACKET socket; a new bus connects to each one already there, and accepts the
+connections of later ones (looked for every ACCEPT_PERIOD, 50 ms, and at once while receiving).
+Nothing leaves the machine; no address, no port.
+
+Frames travel as fixed 22-byte records (FRAME: timestamp, arbitration id, flags, DLC, 8 data
+bytes); classic CAN only (DLC <= 8; CAN FD is refused with ValueError). The receive timestamp is
+the sender's ``msg.timestamp`` with ``preserve_timestamps=True`` (like python-can's virtual bus;
+the simulator stamps frames with the instant they describe, as a kernel timestamp would), else
+time.time() at sending: as on python-can's virtual bus, the SENDER's flag decides.
+
+Failure semantics are those of a real bus seen from one node: a send to a peer whose queue is
+full (SO_SNDBUF, ``sndbuf_bytes``) raises can.CanOperationError after the other peers got the
+frame (the frame is lost for that peer, as on an overloaded bus); a peer that went away is
+dropped silently; a send with no peer at all succeeds (nobody listens on an empty bus).
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import pathlib
+import select
+import socket
+import struct
+import tempfile
+import threading
+import time
+from collections import deque
+from typing import Optional
+
+import can
+
+DIR_ENV = "HEXO_UNIX_CAN_DIR"
+FRAME = struct.Struct("<dIBB8s")     # timestamp (s), arbitration id, flags, DLC, data (padded)
+_EXTENDED, _REMOTE, _ERROR = 1, 2, 4
+ACCEPT_PERIOD = 0.05                 # s: how often a bus looks for buses that joined the channel
+_counter = itertools.count()
+
+
+def default_directory() -> pathlib.Path:
+    """$HEXO_UNIX_CAN_DIR, else <tmp>/hexo-unix-can-<uid>: the folder holding one folder per channel."""
+    env = os.environ.get(DIR_ENV, "")
+    return pathlib.Path(env) if env else pathlib.Path(tempfile.gettempdir()) / f"hexo-unix-can-{os.getuid()}"
+
+
+def encode(msg: can.Message, timestamp: Optional[float] = None) -> bytes:
+    """One frame as a FRAME record (stamped `timestamp`, default msg.timestamp); ValueError for
+    CAN FD or a DLC over 8."""
+    if msg.is_fd:
+        raise ValueError("hexo_unix carries classic CAN frames only (no CAN FD)")
+    data = bytes(msg.data or b"")
+    if len(data) > 8 or msg.dlc > 8:
+        raise ValueError(f"hexo_unix: a classic CAN frame has at most 8 data bytes, got {max(len(data), msg.dlc)}")
+    flags = (_EXTENDED if msg.is_extended_id else 0) | (_REMOTE if msg.is_remote_frame else 0) \
+        | (_ERROR if msg.is_error_frame else 0)
+    stamp = float(msg.timestamp or 0.0) if timestamp is None else float(timestamp)
+    return FRAME.pack(stamp, int(msg.arbitration_id), flags, int(msg.dlc), data)
+
+
+def decode(record: bytes, channel: str) -> can.Message:
+    """A FRAME record back into a received can.Message."""
+    ts, arb, flags, dlc, data = FRAME.unpack(record)
+    return can.Message(timestamp=ts, arbitration_id=arb,
+                       is_extended_id=bool(flags & _EXTENDED), is_remote_frame=bool(flags & _REMOTE),
+                       is_error_frame=bool(flags & _ERROR), dlc=dlc,
+                       data=b"" if flags & _REMOTE else data[:dlc], channel=channel, is_rx=True)
+
+
+class UnixSocketBus(can.BusABC):
+    """One node on a ``hexo_unix`` channel (see the module doc)."""
+
+    def __init__(self, channel: str = "hexo", *, directory: Optional[str] = None,
+                 preserve_timestamps: bool = False, receive_own_messages: bool = False,
+                 sndbuf_bytes: int = 4 << 20, can_filters=None, **kwargs):
+        if not channel or "/" in str(channel) or str(channel).startswith("."):
+            raise ValueError(f"hexo_unix channel must be a plain name (no '/'), got {channel!r}")
+        self.channel_info = f"hexo_unix:{channel}"
+        self._channel = str(channel)
+        self._preserve = bool(preserve_timestamps)
+        self._own = bool(receive_own_messages)
+        self._sndbuf = int(sndbuf_bytes)
+        self.folder = pathlib.Path(directory) / self._channel if directory else default_directory() / self._channel
+        self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._peers: list[socket.socket] = []
+        self._next_accept = 0.0              # monotonic: new peers are looked for every ACCEPT_PERIOD
+        self._pending: deque = deque()
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.path = self.folder / f"{os.getpid()}-{next(_counter)}.sock"
+        self._listener.bind(str(self.path))
+        self._listener.listen(64)
+        self._listener.setblocking(False)
+        for other in sorted(self.folder.glob("*.sock")):
+            if other == self.path:
+                continue
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                sock.connect(str(other))
+            except OSError:                  # a bus that ended without removing its socket file
+                sock.close()
+                try:
+                    other.unlink()
+                except OSError:
+                    pass
+                continue
+            self._add_peer(sock)
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    # ------------------------------------------------------------------ peers
+    def _add_peer(self, sock: socket.socket) -> None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self._sndbuf)
+        sock.setblocking(False)
+        with self._lock:
+            self._peers.append(sock)
+
+    def _drop_peer(self, sock: socket.socket) -> None:
+        with self._lock:
+            if sock in self._peers:
+                self._peers.remove(sock)
+        sock.close()
+
+    def _accept(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now < self._next_accept:
+            return
+        self._next_accept = now + ACCEPT_PERIOD
+        while True:
+            try:
+                sock, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:                  # listener closed by shutdown()
+                return
+            self._add_peer(sock)
+
+    @property
+    def peer_count(self) -> int:
+        """Other buses of this channel this one is connected to (accepting any pending first)."""
+        self._accept(force=True)
+        with self._lock:
+            return len(self._peers)
+
+    # ------------------------------------------------------------------ python-can interface
+    def send(self, msg: can.Message, timeout: Optional[float] = None) -> None:
+        record = encode(msg, None if self._preserve else time.time())
+        self._accept()
+        with self._lock:
+            peers = list(self._peers)
+        full = 0
+        for sock in peers:
+            try:
+                sock.send(record)
+            except (BlockingIOError, InterruptedError):
+                full += 1
+            except OSError:                  # the peer went away (EPIPE, ECONNRESET)
+                self._drop_peer(sock)
+        if self._own:
+            self._pending.append(decode(record, self._channel))
+        if full:
+            raise can.CanOperationError(f"hexo_unix:{self._channel}: frame lost for {full} of {len(peers)} "
+                                        "peer(s) whose receive queue is full")
+
+    def _recv_internal(self, timeout: Optional[float]):
+        if self._pending:
+            return self._pending.popleft(), False
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while True:
+            self._accept()
+            with self._lock:
+                peers = list(self._peers)
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                readable, _, _ = select.select([self._listener, *peers], [], [], wait)
+            except (OSError, ValueError):    # a socket closed meanwhile: look again
+                readable = []
+                if self._listener.fileno() < 0:
+                    return None, False
+            for sock in readable:
+                if sock is self._listener:
+                    self._accept(force=True)
+                    continue
+                self._take(sock)
+            if self._pending:
+                return self._pending.popleft(), False
+            if deadline is not None and time.monotonic() >= deadline:
+                return None, False
+
+    def _take(self, sock: socket.socket, batch: int = 256) -> None:
+        """Everything `sock` holds now (up to `batch` records: one select per burst, not per frame)."""
+        for _ in range(batch):
+            try:
+                record = sock.recv(FRAME.size)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self._drop_peer(sock)
+                return
+            if not record:                    # orderly close by the peer
+                self._drop_peer(sock)
+                return
+            if len(record) == FRAME.size:
+                self._pending.append(decode(record, self._channel))
+
+    def shutdown(self) -> None:
+        with self._lock:
+            peers, self._peers = self._peers, []
+        for sock in peers:
+            sock.close()
+        self._listener.close()
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+        super().shutdown()

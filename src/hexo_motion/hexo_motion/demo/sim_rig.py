@@ -1,0 +1,94 @@
+"""Where the demo's simulated exoskeleton meets the CAN bridge: the bus, and both ends' parameters.
+
+`CAN_BUSES` names the buses the demo and `hexo-bench graph` can run the simulator and the bridge
+on (python-can interface of each):
+
+* ``socketcan``: the kernel's vcan0 (a laptop after `modprobe vcan`); separate processes.
+* ``unix``: hexo_can_bridge.unix_bus (python-can interface ``hexo_unix``), a CAN bus between
+  processes over Unix sockets, where the kernel has no SocketCAN; separate processes.
+* ``virtual``: python-can's in-process virtual bus; the simulator and the bridge share ONE process
+  (demo.sim_host) and its GIL.
+
+`choose_bus(requested)`: "auto" means socketcan when vcan0 exists, else unix.
+`start_exoskeleton(...)`: the simulator and the bridge started as processes on that bus.
+Imports no rclpy.
+"""
+from __future__ import annotations
+
+import time
+
+CAN_BUSES = {"socketcan": "socketcan", "unix": "hexo_unix", "virtual": "virtual"}
+
+
+def choose_bus(requested: str = "auto") -> str:
+    """The bus to run on: `requested` itself, or for "auto" socketcan when vcan0 exists, else unix.
+    Raises ValueError for a name not in CAN_BUSES (or "auto")."""
+    if requested == "auto":
+        from .processes import native_vcan
+        return "socketcan" if native_vcan() else "unix"
+    if requested not in CAN_BUSES:
+        raise ValueError(f"unknown CAN bus {requested!r}: choose auto, {', '.join(CAN_BUSES)}")
+    return requested
+
+
+def demo_bridge_parameters(interface: str, channel: str, sensor_timeout: float = 0.05,
+                           watchdog_timeout: float = 0.3, realtime_priority: int = 0) -> dict:
+    """The CAN bridge's parameters in the demo and the graph benchmark (wherever it runs: in this
+    process or in its own next to `sim`)."""
+    return {
+        "interface": interface, "channel": channel, "realtime_priority": realtime_priority,
+        # Every age check of the bridge (watchdog, stale sensors, reference age) runs on its node
+        # clock, i.e. on simulated time here: no timeout is scaled by the rate by hand. The command
+        # signing key comes from $HEXO_KEY_FILE (the demo sets it to its per-run key).
+        "use_sim_time": True, "stamp_source": "kernel",
+        # The simulator's frames reach the bridge through Python threads that share a GIL (in this
+        # process) or a CPU (2 cores for the whole graph): the bridge's receive side can lag the
+        # simulator's frames by 10-20 ms of simulated time, which the real bridge's 10 ms sensor
+        # interlock would call a dead sensor. Here it is 50 ms (said in the README; the real bridge
+        # keeps its default, tested in test/can and test/vcan).
+        "sensor_timeout": sensor_timeout,
+        # Likewise the reference path: a stall of the generator or of the bridge's executor, and
+        # every safe stop is latched: the demo's graph runs with 0.3 s (real bridge default: 0.1 s).
+        "watchdog_timeout": watchdog_timeout, "reference_max_age": watchdog_timeout}
+
+
+def demo_sim_parameters(interface: str, channel: str, watchdog_timeout: float = 0.3) -> dict:
+    """The simulator's parameters in the demo and the graph benchmark (with subject, seed, rate...)."""
+    return {"interface": interface, "channel": channel, "publish_clock": True,
+            # The simulated drives' own command timeout follows the bridge's watchdog in
+            # demo_bridge_parameters (a real drive's is its firmware's, 50 ms in sim_subjects.yaml).
+            "drive_command_timeout": watchdog_timeout,
+            # /clock at the generator's 500 Hz, not the 1 kHz tick: every node on sim time
+            # handles each /clock message, and half of them would only cost CPU.
+            "clock_rate_hz": 500.0,
+            # Ground truth is for tests and plots: 100 Hz is plenty (heel-strike times in it
+            # are exact values, not samples) and saves 400 large messages per second.
+            "gt_rate_hz": 100.0}
+
+
+def start_exoskeleton(bus: str, channel: str, log_dir, env: dict, sim_args: list, rate: float,
+                      realtime_priority: int = 0) -> list:
+    """Start the simulated exoskeleton and the CAN bridge on `bus` (a key of CAN_BUSES; `channel`
+    names a unix or virtual channel of this run, vcan0 is used on socketcan) as NodeProcesses
+    logging into `log_dir`, the simulator paced at `rate` x real time with `sim_args` (--subject,
+    --seed, --duration ...), the bridge at SCHED_FIFO `realtime_priority` (0 = normal; not with
+    the virtual bus, where it would share the simulator's process). Returns the started processes,
+    the simulator LAST (it ends the walk)."""
+    from .processes import NodeProcess
+
+    if bus == "virtual":
+        return [NodeProcess.module("hexo_motion.demo.sim_host", log_dir, env, label="sim_host",
+                                   args=[*sim_args, "--rate", str(rate), "--channel", channel])]
+    interface = CAN_BUSES[choose_bus(bus)]
+    if bus == "socketcan":
+        # the kernel stamps vcan0's frames on the wall clock: the bridge keeps its stamp defaults
+        channel = "vcan0"
+        bridge_params = {"use_sim_time": True, "interface": interface, "channel": channel,
+                         "realtime_priority": realtime_priority}
+    else:
+        bridge_params = demo_bridge_parameters(interface, channel, realtime_priority=realtime_priority)
+    bridge = NodeProcess.node("hexo_can_bridge", "can_bridge", log_dir, env, params=bridge_params)
+    time.sleep(1.0)                        # the bridge's bus is open before the first frame
+    sim = NodeProcess.node("hexo_sim_node", "sim", log_dir, env, args=[*sim_args, "--rate", str(rate)],
+                           params=demo_sim_parameters(interface, channel))
+    return [bridge, sim]
