@@ -49,6 +49,7 @@ from hexo_common import qos
 from hexo_common.node_main import run_node
 from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_limits import declare_joint_limits
+from hexo_common.realtime import enter_realtime_logged, realtime_param
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import verifier_from_node
 from hexo_common.timeconv import to_sec, to_stamp
@@ -107,6 +108,7 @@ PARAMS = ParamTable([
     _topic("status_topic", "hexo_msgs/ExoStatus out (latched)"),
     _topic("reference_topic", "hexo_msgs/JointReference in (signed)"),
     Param("command_sent_topic", COMMAND_SENT, "hexo_msgs/JointCommand out: the frames of each command tick"),
+    realtime_param(),
 ])
 
 
@@ -261,6 +263,8 @@ class CanBridgeNode(Node):
         self._tx = threading.Thread(target=self._tx_loop, name="can_tx", daemon=True)
         self._rx.start()
         self._tx.start()
+        # last: the threads started above (bus I/O) get the policy too; later ones inherit it
+        self.realtime = enter_realtime_logged(self.params.values["realtime_priority"], log)
         il = ", ".join(f"{k} {v}" for k, v in interlocks.items())
         log.info(f"CAN bridge on {self.interface}:{self.channel}, DBC {self.protocol.dbc_path}, "
                  f"{len(self.protocol.frames)} frames, commands every {self.command_period * 1000:.1f} ms, "

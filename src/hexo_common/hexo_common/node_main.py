@@ -3,11 +3,14 @@
     def main(args=None):
         raise SystemExit(run_node(GaitPhaseNode, args, name="gait_phase"))
 
+    run_nodes([GaitPhaseNode, PrompGeneratorNode], args, name="hexo_graph")   # one process, one executor
+
 Contract of `run_node`:
 * `rclpy.init(args=args)`; then `factory()` builds the node. A startup error (ValueError, which
   includes the parameter, joint-limit, mapping and signing-key errors, and OSError: a file or bus
   that cannot be opened) prints `[<name>] error: <message>` to stderr and returns 2.
-* Spins (a SingleThreadedExecutor) until Ctrl-C, SIGTERM (turned into a clean rclpy shutdown so
+* Spins (`hexo_common.executors.make_executor()`: $HEXO_EXECUTOR, default the EventsExecutor)
+  until Ctrl-C, SIGTERM (turned into a clean rclpy shutdown so
   persisted state and files are finalised), the context shutting down, or `until(node)` turning
   true (checked every `poll` s; e.g. a simulator that ran its duration).
 * Always calls the node's `close()` (if it has one), destroys the node and shuts rclpy down.
@@ -26,24 +29,40 @@ def run_node(factory: Callable[[], object], args: Optional[Sequence[str]] = None
              until: Optional[Callable[[object], bool]] = None, poll: float = 0.1,
              exit_code: Optional[Callable[[object], int]] = None) -> int:
     """Run one node to the end (see the module doc). `name` prefixes the startup error message;
-    `poll` (s, > 0) is the spin timeout while `until` is watched. Returns the process exit code."""
+    `poll` (s, > 0) is the spin timeout (how often `until` and a shutdown are checked). Returns the process exit code."""
+    return run_nodes([factory], args, name=name, until=None if until is None else (lambda nodes: until(nodes[0])),
+                     poll=poll, exit_code=None if exit_code is None else (lambda nodes: exit_code(nodes[0])))
+
+
+def run_nodes(factories: Sequence[Callable[[], object]], args: Optional[Sequence[str]] = None, *, name: str,
+              until: Optional[Callable[[list], bool]] = None, poll: float = 0.1,
+              exit_code: Optional[Callable[[list], int]] = None, executor_kind: Optional[str] = None,
+              threads: int = 2) -> int:
+    """`run_node` for several nodes in ONE process (hexo_graph): built in order on one context,
+    spun by one executor (`executor_kind`, default hexo_common.executors' choice; `threads` for
+    "multi"); a startup error of any node closes the ones already built and returns 2. `until`
+    and `exit_code` get the list of nodes. Every node's `close()` runs, in reverse order."""
     import rclpy
     import rclpy.executors
 
+    from .executors import make_executor
+
     rclpy.init(args=args)
-    node = None
+    nodes: list = []
     try:
         try:
-            node = factory()
+            executor = make_executor(executor_kind, threads=threads)
+            for factory in factories:
+                nodes.append(factory())
         except STARTUP_ERRORS as err:
             print(f"[{name}] error: {err}", file=sys.stderr, flush=True)
             return 2
         previous = signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         try:
-            while rclpy.ok() and not (until is not None and until(node)):
-                executor.spin_once(timeout_sec=poll if until is not None else None)
+            while rclpy.ok() and not (until is not None and until(nodes)):
+                executor.spin_once(timeout_sec=poll)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         except RuntimeError:
@@ -51,9 +70,9 @@ def run_node(factory: Callable[[], object], args: Optional[Sequence[str]] = None
                 raise           # (a take interrupted by the shutdown signal is not an error)
         finally:
             signal.signal(signal.SIGTERM, previous)
-        return int(exit_code(node)) if exit_code is not None else 0
+        return int(exit_code(nodes)) if exit_code is not None else 0
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:
                 close()

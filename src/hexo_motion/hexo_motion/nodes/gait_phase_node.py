@@ -38,6 +38,7 @@ from hexo_common.joints import LEGS
 from hexo_common import qos
 from hexo_common.node_main import run_node
 from hexo_common.parameters import Param, ParamTable
+from hexo_common.realtime import enter_realtime_logged, realtime_param
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.timeconv import to_sec, to_stamp
 from hexo_common.topics import DIAGNOSTICS, GAIT_EVENTS, GAIT_PHASE, SHOE_FORCES
@@ -84,6 +85,7 @@ PARAMS = ParamTable([
     Param("max_force", 5000.0, "highest plausible shoe load", unit="N", low=-10000.0, high=100000.0),
     Param("max_gyro", 50.0, "highest plausible |angular rate|; applied at once when set at run time",
           unit="rad/s", low=0.001, high=1000.0, runtime=True),
+    realtime_param(),
 ])
 
 
@@ -127,6 +129,7 @@ class GaitPhaseNode(Node):
         self.create_timer(self.stale_timeout / 2, self.guard.wrap(self.on_watch))
         self.create_timer(1.0, self.guard.wrap(self.on_diagnostics))
         self._jump_handle = on_backward_jump(self, self.guard.wrap(self.reset, "on_clock_jump"))
+        self.realtime = enter_realtime_logged(par["realtime_priority"], self.get_logger())   # last: every thread
 
     def _new_tracker(self, leg: str) -> GaitPhaseTracker:
         par = self.par

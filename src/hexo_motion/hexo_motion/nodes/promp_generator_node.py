@@ -42,6 +42,7 @@ from hexo_common.joints import leg_of
 from hexo_common.node_main import run_node
 from hexo_common.parameters import Param, ParamTable
 from hexo_common.ros_limits import declare_joint_limits
+from hexo_common.realtime import enter_realtime_logged, realtime_param
 from hexo_common.ros_parameters import declare_parameters
 from hexo_common.ros_signing import LINK_GENERATOR, sign_message, signer_from_node, verifier_from_node
 from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
@@ -72,6 +73,7 @@ PARAMS = ParamTable([
     Param("supervisor_topic", "", "base-station heartbeat (std_msgs/Header); '' = not required"),
     Param("supervisor_timeout", 0.5, "without a heartbeat this long no references (the bridge stops)", unit="s",
           low=0.01, high=60.0),
+    realtime_param(),
 ])
 
 
@@ -114,6 +116,7 @@ class PrompGeneratorNode(Node):
             JumpThreshold(min_forward=None, min_backward=RclDuration(nanoseconds=-1_000_000)),
             post_callback=self.on_clock_jump)
         self.published = 0
+        self.realtime = enter_realtime_logged(p["realtime_priority"], self.get_logger())   # last: every thread
         self.get_logger().info(f"ProMP generator: {model!r} from {p['model_file']}, {p['rate']:.0f} Hz, "
                                f"envelope {limits.to_mapping()}")
 

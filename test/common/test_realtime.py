@@ -1,0 +1,66 @@
+"""hexo_common.realtime: SCHED_FIFO on every thread of a process, or a clear refusal, never half."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from hexo_common.realtime import MAX_PRIORITY, enter_realtime
+
+_CHILD = textwrap.dedent("""
+    import json, os, sys, threading, time
+    from hexo_common.realtime import enter_realtime
+    if len(sys.argv) > 2:
+        os.setgid(65534); os.setuid(65534)            # an unprivileged user: no CAP_SYS_NICE, rtprio 0
+    stop = threading.Event()
+    threads = [threading.Thread(target=stop.wait) for _ in range(3)]
+    for t in threads: t.start()
+    out = enter_realtime(int(sys.argv[1]), lock_memory=False)
+    late = threading.Thread(target=lambda: policies.append(os.sched_getscheduler(0)))
+    policies = []
+    late.start(); late.join()
+    tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+    print(json.dumps({"applied": out.applied, "threads": out.threads, "message": out.message,
+                      "policies": [os.sched_getscheduler(t) for t in tids], "late": policies,
+                      "priority": os.sched_getparam(0).sched_priority}))
+    stop.set()
+""")
+
+
+def _child(*args) -> dict:
+    res = subprocess.run([sys.executable, "-c", _CHILD, *map(str, args)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+@pytest.mark.parametrize("bad", [-1, MAX_PRIORITY + 1, 1.5, True, "50"])
+def test_a_priority_outside_0_to_98_is_refused(bad):
+    with pytest.raises(ValueError, match="0..98"):
+        enter_realtime(bad)
+
+
+def test_priority_0_changes_nothing():
+    before = os.sched_getscheduler(0)
+    out = enter_realtime(0)
+    assert not out.applied and "normal scheduling" in out.message
+    assert os.sched_getscheduler(0) == before
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root (CAP_SYS_NICE) to set SCHED_FIFO")
+def test_every_thread_gets_fifo_and_later_threads_inherit_it():
+    got = _child(20)
+    assert got["applied"] and got["threads"] >= 4, got
+    assert set(got["policies"]) == {os.SCHED_FIFO} and got["late"] == [os.SCHED_FIFO]
+    assert got["priority"] == 20 and "SCHED_FIFO priority 20 on" in got["message"]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become an unprivileged user")
+def test_without_the_privilege_it_says_so_and_leaves_every_thread_normal():
+    got = _child(20, "unprivileged")
+    assert not got["applied"] and got["threads"] == 0
+    assert "refused" in got["message"] and "CAP_SYS_NICE" in got["message"] and "normal scheduling" in got["message"]
+    assert set(got["policies"]) == {os.SCHED_OTHER} and got["late"] == [os.SCHED_OTHER]
