@@ -184,3 +184,26 @@ def test_state_round_trip_continues_exactly(tmp_path):
         assert (x.leg, x.cycle_index, x.update_index) == (y.leg, y.cycle_index, y.update_index)
         np.testing.assert_array_equal(x.weights, y.weights)
 
+
+
+@pytest.mark.parametrize("cost_mode", ["tracking", "interaction_torque"])
+def test_deferred_updates_are_jobs_that_give_the_inline_outcomes(cost_mode):
+    """defer_updates: each valid cycle comes out as "ready" with the update as `job`; running the
+    jobs in order gives exactly the outcomes (weights, costs) of the inline adapter, and the
+    sample buffers keep filling while a job waits."""
+    t, q, e, strikes = _walk(6)
+    cfg = AdapterConfig(num_steps=50, iterations_per_cycle=2)
+    inline = GaitAdapter(_model(), cfg, cost_mode=cost_mode, seed=4)
+    deferred = GaitAdapter(_model(), cfg, cost_mode=cost_mode, seed=4, defer_updates=True)
+    want = [o for o in _stream(inline, t, q, e, strikes) if o.kind == "updated"]
+    ready = [o for o in _stream(deferred, t, q, e, strikes) if o.kind in ("ready", "updated")]
+    assert ready and all(o.kind == "ready" and o.job is not None and o.weights is None for o in ready)
+    assert deferred.updates("left") == 0                       # nothing ran yet
+    got = [o.job() for o in ready]
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        assert (g.kind, g.leg, g.cycle_index, g.num_samples) == (w.kind, w.leg, w.cycle_index, w.num_samples)
+        np.testing.assert_array_equal(g.weights, w.weights)
+        np.testing.assert_array_equal(g.cost_before, w.cost_before)
+    for leg in ("left", "right"):
+        np.testing.assert_array_equal(deferred.weights(leg), inline.weights(leg))

@@ -66,21 +66,34 @@ def _set_clock(node, t):
 
 
 @pytest.fixture()
-def adapter(training_model, key_file):
+def adapter_factory(training_model, key_file):
+    """make(**parameters) -> a PibbAdapterNode (publishers captured), closed at the end."""
     import rclpy
     from rclpy.parameter import Parameter
     from hexo_motion.nodes.pibb_adapter_node import PibbAdapterNode
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    node = PibbAdapterNode(context=ctx, parameter_overrides=[
-        Parameter("use_sim_time", value=True), Parameter("model_file", value=str(training_model)),
-        Parameter("key_file", value=str(key_file)), Parameter("num_rollouts", value=10),
-        Parameter("iterations_per_cycle", value=2), Parameter("target_memory", value=0.0),
-        Parameter("max_age", value=1.0), Parameter("max_event_age", value=3.0)])
-    node.pub_w, node.pub_report, node.pub_diag = _Capture(), _Capture(), _Capture()
-    yield node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    made = []
+
+    def make(**extra):
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx)
+        params = {"use_sim_time": True, "model_file": str(training_model), "key_file": str(key_file),
+                  "num_rollouts": 10, "iterations_per_cycle": 2, "target_memory": 0.0, "max_age": 1.0,
+                  "max_event_age": 3.0, **extra}
+        node = PibbAdapterNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        node.pub_w, node.pub_report, node.pub_diag = _Capture(), _Capture(), _Capture()
+        made.append((node, ctx))
+        return node
+
+    yield make
+    for node, ctx in made:
+        node.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture()
+def adapter(adapter_factory):
+    return adapter_factory()
 
 
 def _joint_state(t, names=JOINTS, position=None, effort=None, stamp=None):
@@ -113,6 +126,8 @@ def _walk(node, t0, t1, strikes=(), rate=200.0):
         node.on_joints(_joint_state(t))
         while due and t >= due[0] + 0.03:
             node.on_event(_strike(due.pop(0)))
+    if node.worker is not None:
+        assert node.worker.drain(60.0), "the update worker did not finish"
 
 
 def test_input_guard_counts_a_bug_and_never_raises():
@@ -156,6 +171,66 @@ def test_adapter_updates_on_each_cycle_and_signs_the_weights(adapter, key_file):
     forged = adapter.pub_w.msgs[-1]
     forged.mean = [x + 0.1 for x in forged.mean]
     assert verifier.check(forged) == "forged"
+
+
+def test_updates_on_the_worker_equal_inline_updates(adapter_factory):
+    """The worker thread changes where an update runs, not what it computes."""
+    on_worker, inline = adapter_factory(), adapter_factory(update_worker=False)
+    assert on_worker.worker is not None and inline.worker is None
+    for node in (on_worker, inline):
+        _walk(node, 1.0, 5.6, strikes=[1.2, 2.3, 3.4, 4.5])
+    assert on_worker.counters["updates"] == inline.counters["updates"] == 3
+    assert [list(m.mean) for m in on_worker.pub_w.msgs] == [list(m.mean) for m in inline.pub_w.msgs]
+    assert [m.version for m in on_worker.pub_w.msgs] == [1, 2, 3]
+
+
+def test_a_slow_update_never_holds_up_the_callbacks(adapter):
+    """While an update runs (here: held until released) samples and heel strikes keep being taken
+    and the executor's callbacks return; the update's weights follow once it finishes."""
+    import threading
+    node = adapter
+    release, started = threading.Event(), threading.Event()
+    real = node.core.update_on_cycle
+
+    def held(*a, **kw):
+        started.set()
+        assert release.wait(30.0)
+        return real(*a, **kw)
+
+    node.core.update_on_cycle = held
+    due = [1.2, 2.3]
+    for t in np.arange(1.0, 3.0, 1.0 / 200.0):
+        _set_clock(node, t)
+        node.on_joints(_joint_state(t))                    # returns although an update is held
+        while due and t >= due[0] + 0.03:
+            node.on_event(_strike(due.pop(0)))
+    assert started.wait(10.0)
+    assert node.worker.pending == 1 and node.counters["updates"] == 0 and not node.pub_w.msgs
+    assert len(node.core.buffers["left"].times) > 100      # the next cycle kept filling meanwhile
+    release.set()
+    assert node.worker.drain(30.0)
+    assert node.counters["updates"] == 1 and len(node.pub_w.msgs) == 1
+
+
+def test_a_full_update_queue_refuses_the_cycle_and_counts_it(adapter_factory):
+    import threading
+    node = adapter_factory(max_queued_updates=1)
+    release = threading.Event()
+    real = node.core.update_on_cycle
+    node.core.update_on_cycle = lambda *a, **kw: (release.wait(30.0), real(*a, **kw))[1]
+    strikes = [1.2, 2.3, 3.4, 4.5]
+    due = list(strikes)
+    for t in np.arange(1.0, 5.6, 1.0 / 200.0):
+        _set_clock(node, t)
+        node.on_joints(_joint_state(t))
+        while due and t >= due[0] + 0.03:
+            node.on_event(_strike(due.pop(0)))
+    # 3 closed cycles: one running (held), one queued, one refused
+    assert node.counters["updates_dropped"] == 1 and node.counters["cycles_refused"] == 1
+    assert "updates already waiting" in node.last_refusal
+    release.set()
+    assert node.worker.drain(30.0)
+    assert node.counters["updates"] == 2
 
 
 def test_adapter_refuses_to_start_without_a_key(training_model, tmp_path):

@@ -27,13 +27,20 @@ arrived; then the samples in [previous strike, strike) form the cycle. The first
 opens a cycle; a strike not after the previous one is "ignored"; a strike the gait-phase node
 marked invalid "refused"; a cycle `validate_cycle` rejects "refused" with its reason. `reset`
 drops every partial cycle and queued strike (a backward time jump: no cycle spans it).
+
+Deferred updates (`defer_updates=True`, the adapter node): a valid closed cycle comes out as a
+"ready" outcome whose `job()` runs the update and returns its "updated"/"refused" outcome, so the
+caller can run it off its own thread (the node: a worker thread, so no executor ever waits for
+PI^BB). Jobs touch only the optimizers, never the sample buffers; they must run one at a time,
+in the order they came out.
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
 
 import numpy as np
 from hexo_common.joints import LEGS
@@ -52,7 +59,8 @@ COST_MODES = ("tracking", "interaction_torque")
 class CycleOutcome:
     """What one closed cycle (or heel strike) did for a leg.
 
-    kind: "updated" (new weights to publish), "refused" (`reason`), "opened" (the leg's first
+    kind: "updated" (new weights to publish), "refused" (`reason`), "ready" (deferred updates
+    only: `job()` runs the update and returns the "updated"/"refused" outcome), "opened" (the leg's first
     heel strike: it only opens a cycle), "ignored" (a strike not after the previous one) or
     "dropped" (a queued strike pushed out by `max_pending`). For "updated": `weights` (J_leg * N,) are what the
     generator must execute next (tracking: the new mean; black box: the next rollout),
@@ -79,6 +87,7 @@ class CycleOutcome:
     num_steps: int = 0
     trust_distance: float = float("nan")
     mean_updated: bool = False
+    job: Optional[Callable[[], "CycleOutcome"]] = field(default=None, repr=False, compare=False)
 
 
 class _CycleBuffer:
@@ -125,11 +134,12 @@ class GaitAdapter:
       seed: RNG seed of the exploration.
       max_pending: heel strikes a leg may queue while waiting for joint data (>= 1).
       buffer_samples: joint samples a leg keeps for its open cycle (the oldest drop out).
+      defer_updates: valid cycles come out as "ready" outcomes with the update as `job` (module doc).
     Raises ValueError for an unknown cost_mode, a model joint without a leg, bad sizes."""
 
     def __init__(self, model: ProMP, config: AdapterConfig | None = None, *, cost_mode: str = "tracking",
                  torque: TorqueAdapterConfig | None = None, seed: int = 0, max_pending: int = 8,
-                 buffer_samples: int = 20000):
+                 buffer_samples: int = 20000, defer_updates: bool = False):
         if cost_mode not in COST_MODES:
             raise ValueError(f"cost_mode must be one of {list(COST_MODES)}, got {cost_mode!r}")
         if int(max_pending) < 1:
@@ -139,6 +149,7 @@ class GaitAdapter:
         self.cost_mode = cost_mode
         self.black_box = cost_mode == "interaction_torque"
         self.max_pending = int(max_pending)
+        self.defer_updates = bool(defer_updates)
         self.blocks: dict[str, LegBlock] = leg_blocks(model.joint_names, model.num_basis)
         self.tracking: dict[str, LegAdapter] = {}
         self.torque: dict[str, TorqueCostAdapter] = {}
@@ -230,6 +241,10 @@ class GaitAdapter:
             elif not valid:
                 out.append(CycleOutcome("refused", leg, cycle_index, t0, strike, num_samples=len(t),
                                         reason="the gait-phase node marked it invalid"))
+            elif self.defer_updates:
+                out.append(CycleOutcome("ready", leg, cycle_index, t0, strike, num_samples=len(t),
+                                        job=functools.partial(self.update_on_cycle, leg, t, q, e, t0, strike,
+                                                              cycle_index)))
             else:
                 out.append(self.update_on_cycle(leg, t, q, e, t0, strike, cycle_index))
         return out

@@ -34,6 +34,13 @@ behind the last, or the clock reading before the last sample's arrival) drops ev
 partial cycle and pending heel strikes (logged, counted as ``time_jumps``): the next accepted
 heel strike opens a fresh cycle, so no cycle ever spans the jump.
 
+Updates run on a worker thread of their own (nodes.update_worker; `update_worker`, default true):
+the callbacks only check a sample or heel strike and hand it to the core, which returns the
+cycle's update as a job; so this node's executor (and any node composed into the same process
+with it, hexo_graph) never waits for PI^BB. New weights are published from the worker as soon as
+they exist. At most `max_queued_updates` updates wait (a full queue refuses the cycle, counted as
+``updates_dropped``).
+
 The state (weights, exploration covariance, update target, update count, RNG; in the black-box
 mode also its rollouts and the weights being executed) is written atomically to
 `state_file` after every update and restored on start (`resume`, default true). A corrupt state
@@ -44,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -66,6 +74,7 @@ from ..core.gait_phase import StampGate
 from ..core.online_adapter import AdapterConfig, SampleRejected, select_joint_sample
 from ..core.torque_adapter import CREDITS, TorqueAdapterConfig
 from .input_guard import InputGuard, on_backward_jump
+from .update_worker import UpdateWorker
 from .ros_util import diagnostic, now_sec
 
 _AC, _TC = AdapterConfig, TorqueAdapterConfig
@@ -109,6 +118,9 @@ PARAMS = ParamTable([
              description="black box: a joint state with |effort| above this is rejected"),
     Param.of(GaitAdapter, "max_pending", low=1, high=1000,
              description="heel strikes a leg may queue while waiting for joint data (the oldest is dropped)"),
+    Param("update_worker", True, "run the PI^BB updates on a worker thread (false: in the subscription callback)"),
+    Param("max_queued_updates", 8, "updates that may wait for the worker (more: the cycle is refused)",
+          low=1, high=1000),
 ])
 
 
@@ -147,7 +159,8 @@ class PibbAdapterNode(Node):
         self.joints = list(self.model.joint_names)
         config, torque = _configs(par)
         self.core = GaitAdapter(self.model, config, cost_mode=self.cost_mode, seed=int(par["seed"]),
-                                max_pending=int(par["max_pending"]), torque=torque)
+                                max_pending=int(par["max_pending"]), torque=torque,
+                                defer_updates=bool(par["update_worker"]))
         self.black_box = self.core.black_box
         self.resumed = False
         if self.state_file and par["resume"] and os.path.exists(self.state_file):
@@ -161,7 +174,11 @@ class PibbAdapterNode(Node):
                             for leg in self.core.legs}
         self.last_arrival = -math.inf
         self.counters = {"updates": 0, "cycles_refused": 0, "events_ignored": 0, "samples": 0,
-                         "time_jumps": 0}
+                         "time_jumps": 0, "updates_dropped": 0}
+        self._counter_lock = threading.Lock()           # counted from the callbacks and the worker
+        self.worker = UpdateWorker(lambda o: self.on_outcomes([o]), self._update_failed,
+                                   max_queue=int(par["max_queued_updates"]), name="pibb_update") \
+            if par["update_worker"] else None
         self.last_refusal = ""
         self.last_jump = ""
         self.version = sum(a.updates for a in self.core.tracking.values())
@@ -192,7 +209,7 @@ class PibbAdapterNode(Node):
         for gate in self.event_gates.values():
             gate.reset()
         self.last_arrival = -math.inf
-        self.counters["time_jumps"] += 1
+        self._count("time_jumps")
         self.last_jump = why
         self.get_logger().warn(f"time jump ({why}): partial cycles dropped, pending heel strikes dropped "
                                f"({', '.join(f'{leg} {n}' for leg, n in dropped.items())})",
@@ -221,7 +238,7 @@ class PibbAdapterNode(Node):
             return
         self.joint_gate.accept(t)
         self.last_arrival = now
-        self.counters["samples"] += 1
+        self._count("samples")
         self.on_outcomes(self.core.add_sample(t, pos, eff))
 
     def on_event(self, msg: GaitEvent) -> None:
@@ -232,7 +249,7 @@ class PibbAdapterNode(Node):
             self.guard.reject("unknown_event_type", f"gait event type {msg.type}")
             return
         if msg.type != GaitEvent.HEEL_STRIKE or not msg.accepted or msg.leg not in self.core.legs:
-            self.counters["events_ignored"] += 1
+            self._count("events_ignored")
             return
         strike = to_sec(msg.event_time)
         gate = self.event_gates[msg.leg]
@@ -245,22 +262,41 @@ class PibbAdapterNode(Node):
 
     # ------------------------------------------------------------------ the core's outcomes
     def on_outcomes(self, outcomes: list[CycleOutcome]) -> None:
-        """Count, log and publish what the core did with the cycles that just closed."""
+        """Count, log and publish what the core did with the cycles that just closed (from a
+        callback, or from the worker with an update's result); "ready" updates go to the worker.
+        Only the counters are shared between the two threads (under a lock); publishing and
+        persisting happen on the thread that ran the update."""
         for o in outcomes:
-            if o.kind == "dropped":
+            if o.kind == "ready":
+                if self.worker is None or o.job is None:      # (defer_updates follows update_worker)
+                    raise RuntimeError("a deferred update without a worker")
+                if not self.worker.submit(o.job):
+                    self._count("updates_dropped")
+                    self._refused(o, f"{self.worker.max_queue} updates already waiting", log=True)
+            elif o.kind == "dropped":
                 self.guard.reject("pending_overflow", o.reason)
             elif o.kind == "ignored":
-                self.counters["events_ignored"] += 1            # duplicate or out of order
+                self._count("events_ignored")                # duplicate or out of order
             elif o.kind == "refused":
-                self.counters["cycles_refused"] += 1
-                self.last_refusal = f"{o.leg} cycle {o.cycle_index}: {o.reason}"
-                if o.reason != "the gait-phase node marked it invalid":
-                    self.get_logger().warn(f"refused {self.last_refusal}")
+                self._refused(o, o.reason, log=o.reason != "the gait-phase node marked it invalid")
             elif o.kind == "updated":
-                self.counters["updates"] += int(o.mean_updated)
+                self._count("updates", int(o.mean_updated))
                 self.publish_weights(o.leg, o.weights)
                 self.publish_report(o)
                 self.persist()
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._counter_lock:
+            self.counters[key] += n
+
+    def _refused(self, o: CycleOutcome, reason: str, log: bool) -> None:
+        self._count("cycles_refused")
+        self.last_refusal = f"{o.leg} cycle {o.cycle_index}: {reason}"
+        if log:
+            self.get_logger().warn(f"refused {self.last_refusal}", throttle_duration_sec=1.0)
+
+    def _update_failed(self, exc: BaseException) -> None:
+        self.guard.reject("bug", f"PI^BB update failed: {exc!r}")
 
     # ------------------------------------------------------------------ outputs
     def publish_weights(self, leg: str, weights: np.ndarray) -> None:
@@ -303,6 +339,9 @@ class PibbAdapterNode(Node):
                                          self.guard.last or self.last_refusal or "ok", values))
 
     def close(self) -> None:
+        """Let the queued updates finish (at most 5 s), then write the state."""
+        if self.worker is not None and not self.worker.close(timeout=5.0):
+            self.get_logger().warn("updates still running after 5 s at shutdown: state written without them")
         if self.counters["updates"]:
             self.persist()
 
