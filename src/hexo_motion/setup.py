@@ -48,6 +48,7 @@ setup(
         "hexo-view = hexo_motion.operator_view.bag_view:main",
         "foxglove_bridge = hexo_motion.nodes.foxglove_bridge_node:main",
         "base_heartbeat = hexo_motion.nodes.base_heartbeat_node:main",
+        "hexo_graph = hexo_motion.nodes.graph_host:main",
         ],
     },
 )

@@ -64,3 +64,20 @@ def test_a_run_whose_drives_were_never_enabled_is_not_a_result():
     refs = [_ref(0.002 * k, 0.1) for k in range(300)]
     text = format_closed_loop(_result(status, refs))
     assert "this run never had its drives enabled (no operator reset)" in text and "p50" not in text
+
+
+def test_the_comparison_table_shows_a_safe_stopped_configuration_as_such():
+    from hexo_motion.bench.graph_timing import format_comparison
+    ok = _result([_status(0.1 * k, k < 5, "STARTUP") for k in range(60)],
+                 [_ref(0.002 * k, 0.1 + 1e-4 * k) for k in range(3000)])
+    ok["cpu"] = {"graph_without_simulator": 0.84, "machine_busy_cores": 1.52}
+    ok["config"] = {"label": "composed"}
+    ok["reference_period_jitter_ms"] = {"n": 100, "p50": 0.0, "p99": 0.25, "max": 2.0}
+    stopped = _result([_status(0.1 * k, k < 5 or k >= 40, "STARTUP" if k < 5 else "SENSOR_STALE") for k in range(60)],
+                      [_ref(0.002 * k, 0.1 + 1e-4 * k) for k in range(3000)])
+    stopped["cpu"] = {"graph_without_simulator": None, "machine_busy_cores": 1.9}
+    stopped["config"] = {"label": "baseline"}
+    rows = format_comparison([stopped, ok]).splitlines()
+    assert rows[2] == ("| baseline | 1 (SENSOR_STALE) | 0.0 % | this run safe-stopped | this run safe-stopped | "
+                       "n/a (shares the simulator's process) | 1.90 |")
+    assert rows[3] == "| composed | 0 | 0.0 % | 27.0 / 413.0 | 0.250 | 0.84 | 1.52 |"

@@ -568,8 +568,14 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
                 pytest.fail(f"sim ground truth never tracked {ref}; last truth reference "
                             f"{list(last[0].reference_position) if last else None}\n{rig.procs.tail('sim')}")
             t_track = time.monotonic()
-            vcanutil.wait_until(lambda: ls.count_since("gt", t_track) >= 30 and ls.count_since("js", t_track) >= 30,
-                                scaled(4.0), 0.1)
+
+            def live_truth() -> int:     # truth samples with a live (finite) reference since t_track
+                return sum(1 for g in ls.since("gt", t_track)
+                           if np.all(np.isfinite(_by_name(g.joint_names, g.reference_position, rig.names))))
+            # (in the VM the slow simulator's drives time out between command frames now and then,
+            # and a truth sample then has no live reference: collect until 5 do)
+            vcanutil.wait_until(lambda: ls.count_since("gt", t_track) >= 30 and ls.count_since("js", t_track) >= 30
+                                and live_truth() >= 5, scaled(4.0), 0.1)
             d_before = rig.latest_diag()
             time.sleep(0.3)
             gt, js = ls.since("gt", t_track), ls.since("js", t_track)

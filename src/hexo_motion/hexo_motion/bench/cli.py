@@ -62,6 +62,17 @@ def main(argv=None) -> int:
     g.add_argument("--json", action="store_true", help="print JSON instead of text")
     g.add_argument("--seconds", type=float, default=10.0, help="length of each measurement (s)")
     g.add_argument("--rate", type=float, default=1.0, help="closed-loop simulation speed (x real time)")
+    g.add_argument("--can", default="auto", choices=["auto", "socketcan", "unix", "virtual"],
+                   help="the simulator's CAN bus to the bridge (demo.sim_rig; auto: vcan0 if present, else unix)")
+    g.add_argument("--executor", default="events", choices=["events", "single", "multi"],
+                   help="executor of every process (hexo_common.executors)")
+    g.add_argument("--groups", default="",
+                   help="motion nodes per process, e.g. gait_phase+promp_generator,pibb_adapter (default: one each)")
+    g.add_argument("--realtime", type=int, default=0,
+                   help="SCHED_FIFO priority of the bridge, gait phase and generator (1-98; 0 = normal scheduling)")
+    g.add_argument("--compare", action="store_true",
+                   help="run the closed loop under each configuration of bench.graph_timing.COMPARED, the "
+                        "first (the graph before issue 10) as the baseline, and print the comparison table")
     g.set_defaults(func=_graph)
     args = ap.parse_args(argv)
     if getattr(args, "repeats", 1) is not None and getattr(args, "repeats", 1) < 1:

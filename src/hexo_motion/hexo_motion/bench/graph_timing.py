@@ -24,6 +24,7 @@ import random
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from hexo_common.timeconv import seconds_to_sec_nanosec, to_sec
@@ -50,8 +51,10 @@ class _Listener:
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for topic, (cls, reliable) in topics.items():
             qos = status_qos if reliable == "status" else 100 if reliable else qos_profile_sensor_data
-            self.node.create_subscription(cls, topic, lambda m, t=topic: self.data[t].append((time.monotonic(), m)),
-                                          qos)
+            # (the publication sequence number: a message this listener missed is not a step)
+            self.node.create_subscription(
+                cls, topic, lambda m, info, t=topic: self.data[t].append(
+                    (time.monotonic(), m, info.get("publication_sequence_number", 0))), qos)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.running = True
@@ -68,6 +71,31 @@ class _Listener:
         self.node.destroy_node()
 
 
+def _cpu_snapshot(procs) -> dict:
+    """(monotonic time, {label: CPU s}, this process's CPU s, machine (busy, total) jiffies)."""
+    with open("/proc/stat") as f:
+        jiffies = [int(x) for x in f.readline().split()[1:]]
+    t = os.times()
+    return (time.monotonic(), {p.label: p.cpu_seconds() for p in procs}, t.user + t.system,
+            (sum(jiffies) - jiffies[3] - jiffies[4], sum(jiffies)))
+
+
+def _cpu_shares(a, b) -> dict:
+    """Per process: the share of one core it used between snapshots a and b; also this benchmark's
+    own process (its listener), the graph without the simulator, and the machine's busy cores."""
+    wall = b[0] - a[0]
+    per = {k: (b[1][k] - a[1][k]) / wall for k in a[1] if k in b[1]}
+    sim_labels = {"sim", "sim_host"}
+    cores = os.cpu_count() or 1
+    return {"per_process": {k: v for k, v in sorted(per.items(), key=lambda kv: -kv[1]) if np.isfinite(v)},
+            "benchmark_listener": (b[2] - a[2]) / wall,
+            # with the simulator and the bridge in one process (sim_host) the bridge cannot be told apart
+            "graph_without_simulator": None if "sim_host" in per else
+            float(sum(v for k, v in per.items() if k not in sim_labels and k != "operator" and np.isfinite(v))),
+            "machine_busy_cores": cores * (b[3][0] - a[3][0]) / max(1, b[3][1] - a[3][1]),
+            "seconds": wall}
+
+
 def _model(path: str) -> None:
     from ..core import promp_io
     from ..core.promp import ProMP
@@ -81,16 +109,44 @@ def _model(path: str) -> None:
     promp_io.save(ProMP.fit(demos, ["left_hip", "left_knee", "right_hip", "right_knee"]), path)
 
 
-def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
-    import rclpy
-    from rclpy.qos import qos_profile_sensor_data
+@dataclass(frozen=True)
+class LoopConfig:
+    """One way to run the closed loop: the executor of every process (hexo_common.executors), the
+    simulator's CAN bus to the bridge (demo.sim_rig: virtual = simulator and bridge in one
+    process), how the motion nodes are grouped into processes (nodes.graph_host; one group of one
+    node = its own `ros2 run` executable), and the SCHED_FIFO priority of the 500 Hz path's
+    processes: the bridge, gait phase and generator (hexo_common.realtime; 0 = normal)."""
 
-    from hexo_msgs.msg import ExoStatus, GaitEvent, GaitPhase, JointCommand, JointReference, ProMPWeights
+    label: str
+    executor: str = "events"
+    bus: str = "auto"
+    groups: tuple = (("gait_phase",), ("promp_generator",), ("pibb_adapter",))
+    realtime: int = 0
+
+
+_COMPOSED = (("gait_phase", "promp_generator"), ("pibb_adapter",))
+_ALL_IN_ONE = (("gait_phase", "promp_generator", "pibb_adapter"),)
+# The comparison of `hexo-bench graph --compare`: the first is the baseline (the graph as it ran
+# before issue 10: every node its own process on the SingleThreadedExecutor, the simulator and the
+# bridge sharing a process on the virtual bus, normal scheduling).
+COMPARED = (
+    LoopConfig("baseline: single executors, sim+bridge in one process", "single", "virtual"),
+    LoopConfig("events executors, sim+bridge in one process", "events", "virtual"),
+    LoopConfig("events, sim and bridge apart (unix CAN)", "events", "unix"),
+    LoopConfig("events, unix CAN, SCHED_FIFO 50", "events", "unix", realtime=50),
+    LoopConfig("events, unix CAN, gait_phase+generator composed, SCHED_FIFO 50", "events", "unix", _COMPOSED, 50),
+    LoopConfig("events, unix CAN, all three composed, SCHED_FIFO 50", "events", "unix", _ALL_IN_ONE, 50),
+)
+
+
+def run(seconds: float = 10.0, rate: float = 1.0, bus: str = "auto", configs=None) -> dict:
+    """The generator's jitter (wall clock) and the closed loop under each of `configs` (default:
+    one LoopConfig on `bus`). Returns {"jitter": ..., "loops": [per config], "logs": folder}."""
+    import rclpy
 
     from hexo_common.signing import create_key_file
 
-    from ..demo import control
-    from ..demo.processes import NodeProcess, free_domain_id, ros_env
+    from ..demo.processes import free_domain_id, ros_env
     tmp = tempfile.mkdtemp(prefix="hexo-bench-graph-")
     key = os.path.join(tmp, "command.key")
     create_key_file(key)
@@ -100,75 +156,16 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
     _model(model)
     context = rclpy.context.Context()
     rclpy.init(context=context)
-    out: dict = {}
+    out: dict = {"loops": []}
     try:
-        # 1. generator jitter on the wall clock
-        gen = NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={"model_file": model})
-        listener = _Listener({REFERENCE: (JointReference, True)}, context)
-        pub = listener.node.create_publisher(GaitPhase, GAIT_PHASE, qos_profile_sensor_data)
-        time.sleep(2.0)
-        start = time.monotonic()
-        next_t = start
-        while time.monotonic() - start < seconds:
-            t = time.time()
-            for leg, off in (("left", 0.0), ("right", 0.5)):
-                msg = GaitPhase(leg=leg, phase=(t / 1.1 + off) % 1.0, phase_rate=1 / 1.1, valid=True)
-                msg.header.stamp.sec, msg.header.stamp.nanosec = seconds_to_sec_nanosec(t)
-                pub.publish(msg)
-            next_t += 0.0025
-            time.sleep(max(0.0, next_t - time.monotonic()))
-        refs = list(listener.data[REFERENCE])
-        listener.close()
-        gen.stop()
-        refs = refs[len(refs) // 10:]                      # skip the start-up
-        stamps = np.array([to_sec(m.header.stamp) for _, m in refs])
-        arrivals = np.array([a for a, _ in refs])
-        out["reference_rate_hz"] = float((len(refs) - 1) / (arrivals[-1] - arrivals[0])) if len(refs) > 1 else 0.0
-        out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(stamps) - 0.002) * 1e3)
-        out["reference_arrival_jitter_ms"] = _quantiles(np.abs(np.diff(arrivals) - 0.002) * 1e3)
-        out["reference_held"] = int(sum(1 for _, m in refs if m.status == m.HOLD))
-        out["reference_count"] = len(refs)
-
-        # 2. heel strike -> new weights live, closed loop on simulated time
-        listener = _Listener({GAIT_EVENTS: (GaitEvent, True), PROMP_WEIGHTS: (ProMPWeights, True),
-                              STATUS: (ExoStatus, "status"), REFERENCE: (JointReference, True),
-                              COMMAND_SENT: (JointCommand, True)}, context)
-        common = {"use_sim_time": True}
-        procs = [NodeProcess.node("hexo_motion", "gait_phase", tmp, env, params=common),
-                 NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={**common, "model_file": model}),
-                 NodeProcess.node("hexo_motion", "pibb_adapter", tmp, env, params={**common, "model_file": model})]
-        time.sleep(3.0)
-        sim = NodeProcess.module("hexo_motion.demo.sim_host", tmp, env, label="sim_host",
-                                 args=["--subject", "new_short_light", "--duration", str(2 * seconds),
-                                       "--rate", str(rate), "--channel", "hexo_bench"])
-        operator = NodeProcess.module("hexo_motion.demo.operator", tmp, env, label="operator")
-        sim.wait(4 * seconds / rate + 60)
-        time.sleep(0.5)
-        for p in (*procs, operator, sim):
-            p.stop()
-        listener.close()
-        data = listener.data
-        from hexo_common.signing import load_key
-        record = control.record_from_messages(
-            [(int(a * 1e9), 0, m) for a, m in data[STATUS]],
-            [(int(a * 1e9), 0, m) for a, m in data[REFERENCE]],
-            [(int(a * 1e9), 0, m) for a, m in data[COMMAND_SENT]],
-            topics=[t for t, v in data.items() if v], key=load_key(key))
-        summary = control.summarize(record, control.load_limits())
-        out["control"] = control.public(summary)
-        out["refused"] = control.refusal(summary, "run")
-
-        t = to_sec
-        strikes = [(m.leg, t(m.event_time)) for _, m in listener.data[GAIT_EVENTS]
-                   if m.type == m.HEEL_STRIKE and m.accepted]
-        weights = [(m.leg, t(m.header.stamp)) for _, m in listener.data[PROMP_WEIGHTS]]
-        delays = []
-        for leg, ts in strikes:
-            later = [tw for lw, tw in weights if lw == leg and tw >= ts]
-            if later and min(later) - ts < 1.0:
-                delays.append((min(later) - ts) * 1e3)
-        out["heel_strike_to_weights_ms"] = _quantiles(delays)
-        out["closed_loop_rate"] = rate
+        out["jitter"] = _jitter(seconds, env, tmp, model, context)
+        for cfg in configs or (LoopConfig("closed loop", bus=bus),):
+            loop_dir = os.path.join(tmp, cfg.label.split(":")[0].replace(" ", "_").replace(",", "").replace("+", "_"))
+            os.makedirs(loop_dir, exist_ok=True)
+            res = _closed_loop(cfg, seconds, rate, env, loop_dir, model, key, context)
+            res["config"] = {"label": cfg.label, "executor": cfg.executor, "bus": cfg.bus,
+                             "groups": ["+".join(g) for g in cfg.groups], "realtime": cfg.realtime}
+            out["loops"].append(res)
     finally:
         rclpy.shutdown(context=context)
         os.remove(key)                  # the key of this run only; the logs stay in tmp
@@ -176,21 +173,155 @@ def run(seconds: float = 10.0, rate: float = 1.0) -> dict:
     return out
 
 
+def _jitter(seconds, env, tmp, model, context) -> dict:
+    """Reference period jitter at 500 Hz: the generator on the wall clock, fed a synthetic 400 Hz phase."""
+    from rclpy.qos import qos_profile_sensor_data
+
+    from hexo_msgs.msg import GaitPhase, JointReference
+
+    from ..demo.processes import NodeProcess
+    out: dict = {}
+    gen = NodeProcess.node("hexo_motion", "promp_generator", tmp, env, params={"model_file": model})
+    listener = _Listener({REFERENCE: (JointReference, True)}, context)
+    pub = listener.node.create_publisher(GaitPhase, GAIT_PHASE, qos_profile_sensor_data)
+    time.sleep(2.0)
+    start = time.monotonic()
+    next_t = start
+    while time.monotonic() - start < seconds:
+        t = time.time()
+        for leg, off in (("left", 0.0), ("right", 0.5)):
+            msg = GaitPhase(leg=leg, phase=(t / 1.1 + off) % 1.0, phase_rate=1 / 1.1, valid=True)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = seconds_to_sec_nanosec(t)
+            pub.publish(msg)
+        next_t += 0.0025
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    refs = list(listener.data[REFERENCE])
+    listener.close()
+    gen.stop()
+    refs = refs[len(refs) // 10:]                      # skip the start-up
+    stamps = np.array([to_sec(m.header.stamp) for _, m, _s in refs])
+    arrivals = np.array([a for a, _m, _s in refs])
+    out["reference_rate_hz"] = float((len(refs) - 1) / (arrivals[-1] - arrivals[0])) if len(refs) > 1 else 0.0
+    out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(stamps) - 0.002) * 1e3)
+    out["reference_arrival_jitter_ms"] = _quantiles(np.abs(np.diff(arrivals) - 0.002) * 1e3)
+    out["reference_held"] = int(sum(1 for _, m, _s in refs if m.status == m.HOLD))
+    out["reference_count"] = len(refs)
+    return out
+
+
+def _closed_loop(cfg: LoopConfig, seconds, rate, env, tmp, model, key, context) -> dict:
+    """Heel strike -> new weights live, the command-path accounting and every process's CPU, the
+    closed loop on simulated time under `cfg`."""
+    from hexo_msgs.msg import ExoStatus, GaitEvent, JointCommand, JointReference, ProMPWeights
+
+    from hexo_common.signing import load_key
+
+    from ..demo import control
+    from ..demo.processes import NodeProcess
+    from ..demo.sim_rig import choose_bus, start_exoskeleton
+    out: dict = {}
+    env = {**env, "HEXO_EXECUTOR": cfg.executor}
+    listener = _Listener({GAIT_EVENTS: (GaitEvent, True), PROMP_WEIGHTS: (ProMPWeights, True),
+                          STATUS: (ExoStatus, "status"), REFERENCE: (JointReference, True),
+                          COMMAND_SENT: (JointCommand, True)}, context)
+    params = {"use_sim_time": True, "model_file": model}
+    procs = [NodeProcess.graph(group, tmp, env, params={
+        **params, **({"realtime_priority": cfg.realtime} if set(group) & {"gait_phase", "promp_generator"} else {})})
+        for group in cfg.groups]
+    time.sleep(3.0)
+    exo = start_exoskeleton(choose_bus(cfg.bus), "hexo_bench", tmp, env,
+                            ["--subject", "new_short_light", "--duration", str(2 * seconds)], rate,
+                            realtime_priority=cfg.realtime)
+    sim = exo[-1]
+    operator = NodeProcess.module("hexo_motion.demo.operator", tmp, env, label="operator")
+    # CPU of every process over the walk, from 3 s in to 2 s before its end (the simulator's
+    # process is gone after it)
+    walk_start, walk_wall = time.monotonic(), 2 * seconds / rate
+    time.sleep(min(3.0, walk_wall / 4))
+    cpu0 = _cpu_snapshot([*procs, *exo, operator])
+    sim.wait(max(0.5, walk_wall - (time.monotonic() - walk_start) - 2.0))
+    cpu1 = _cpu_snapshot([*procs, *exo, operator])
+    out["cpu"] = _cpu_shares(cpu0, cpu1)
+    sim.wait(4 * seconds / rate + 60)
+    time.sleep(0.5)
+    for p in (*procs, operator, *exo):
+        p.stop()
+    listener.close()
+    data = listener.data
+    record = control.record_from_messages(
+        [(int(a * 1e9), seq, m) for a, m, seq in data[STATUS]],
+        [(int(a * 1e9), seq, m) for a, m, seq in data[REFERENCE]],
+        [(int(a * 1e9), seq, m) for a, m, seq in data[COMMAND_SENT]],
+        topics=[t for t, v in data.items() if v], key=load_key(key))
+    summary = control.summarize(record, control.load_limits())
+    out["control"] = control.public(summary)
+    out["refused"] = control.refusal(summary, "run")
+    strikes = [(m.leg, to_sec(m.event_time)) for _, m, _s in data[GAIT_EVENTS]
+               if m.type == m.HEEL_STRIKE and m.accepted]
+    weights = [(m.leg, to_sec(m.header.stamp)) for _, m, _s in data[PROMP_WEIGHTS]]
+    delays = []
+    for leg, ts in strikes:
+        later = [tw for lw, tw in weights if lw == leg and tw >= ts]
+        if later and min(later) - ts < 1.0:
+            delays.append((min(later) - ts) * 1e3)
+    out["heel_strike_to_weights_ms"] = _quantiles(delays)
+    # the generator's period in the closed loop (simulated time, from 3 s in): its references sit
+    # on a 2 ms grid, so a late tick shows as a gap of whole periods
+    ref_t = np.array(sorted(to_sec(m.header.stamp) for _, m, _s in data[REFERENCE]))
+    ref_t = ref_t[ref_t >= ref_t[0] + 3.0] if ref_t.size else ref_t
+    out["reference_period_jitter_ms"] = _quantiles(np.abs(np.diff(ref_t) - 0.002) * 1e3)
+    out["closed_loop_rate"] = rate
+    return out
+
+
 def main(args) -> int:
-    result = run(seconds=args.seconds, rate=args.rate)
+    if args.compare:
+        configs = COMPARED
+    else:
+        from ..nodes.graph_host import parse_groups
+        groups = parse_groups(args.groups) if args.groups else LoopConfig("").groups
+        configs = (LoopConfig(f"{args.executor} executors, {args.can} CAN, "
+                              + " | ".join("+".join(g) for g in groups)
+                              + (f", SCHED_FIFO {args.realtime}" if args.realtime else ""),
+                              args.executor, args.can, groups, args.realtime),)
+    result = run(seconds=args.seconds, rate=args.rate, bus=args.can, configs=configs)
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
-        r, j, a, h = (result["reference_rate_hz"], result["reference_period_jitter_ms"],
-                      result["reference_arrival_jitter_ms"], result["heel_strike_to_weights_ms"])
-        print(f"reference: {r:.0f} Hz received; period jitter (stamps) p50 {j.get('p50', float('nan')):.3f} ms, "
-              f"p99 {j.get('p99', float('nan')):.3f} ms; arrival jitter p50 {a.get('p50', float('nan')):.3f} ms, "
-              f"p99 {a.get('p99', float('nan')):.3f} ms")
-        if result.get("reference_held"):
-            print(f"  ({result['reference_held']} of {result['reference_count']} references held: the generator's "
-                  "phase input was stale)")
-        print(format_closed_loop(result))
+        return 0
+    jit = result["jitter"]
+    r, j, a = (jit["reference_rate_hz"], jit["reference_period_jitter_ms"], jit["reference_arrival_jitter_ms"])
+    print(f"reference: {r:.0f} Hz received; period jitter (stamps) p50 {j.get('p50', float('nan')):.3f} ms, "
+          f"p99 {j.get('p99', float('nan')):.3f} ms; arrival jitter p50 {a.get('p50', float('nan')):.3f} ms, "
+          f"p99 {a.get('p99', float('nan')):.3f} ms")
+    if jit.get("reference_held"):
+        print(f"  ({jit['reference_held']} of {jit['reference_count']} references held: the generator's "
+              "phase input was stale)")
+    for loop in result["loops"]:
+        print(f"\n[{loop['config']['label']}]")
+        print(format_closed_loop(loop))
+    if len(result["loops"]) > 1:
+        print("\n" + format_comparison(result["loops"]))
+    print(f"(logs: {result['logs']})")
     return 0
+
+
+def format_comparison(loops: list) -> str:
+    """One markdown row per configuration; a run with a safe stop shows that instead of its timing."""
+    rows = ["| configuration | safe stops | held references | heel strike -> weights p50/p99 (ms) | "
+            "generator period p99 (ms) | graph CPU without the simulator (cores) | machine busy (of 2 cores) |",
+            "|---|---|---|---|---|---|---|"]
+    for loop in loops:
+        c, h, cpu = loop["control"], loop["heel_strike_to_weights_ms"], loop.get("cpu", {})
+        stops = str(c["safe_stops"]) + (f" ({', '.join(c['safe_stop_reasons'])})" if c["safe_stops"] else "")
+        timing = "this run safe-stopped" if loop.get("refused") else \
+            f"{h.get('p50', float('nan')):.1f} / {h.get('p99', float('nan')):.1f}"
+        g = cpu.get("graph_without_simulator")
+        jit = loop.get("reference_period_jitter_ms", {})
+        period = "this run safe-stopped" if loop.get("refused") else f"{jit.get('p99', float('nan')):.3f}"
+        rows.append(f"| {loop['config']['label']} | {stops} | {100 * c['held_fraction']:.1f} % | {timing} | {period} | "
+                    + ("n/a (shares the simulator's process)" if g is None else f"{g:.2f}")
+                    + f" | {cpu.get('machine_busy_cores', float('nan')):.2f} |")
+    return "\n".join(rows)
 
 
 def format_closed_loop(result: dict) -> str:
@@ -203,6 +334,18 @@ def format_closed_loop(result: dict) -> str:
              f"{c['operator_resets']}, held references {c['held']} of {c['references']} "
              f"({100 * c['held_fraction']:.1f} %), envelope-limited generator {c['generator_limited']} / bridge "
              f"{c['bridge_limited']} of {c['commands']} commands, envelope violations {c['violations']}"]
+    cpu = result.get("cpu")
+    if cpu:
+        per = ", ".join(f"{k} {v:.2f}" for k, v in cpu["per_process"].items())
+        g = cpu["graph_without_simulator"]
+        lines.append(f"CPU (cores, over {cpu['seconds']:.0f} s of the walk): {per}; this benchmark's listener "
+                     f"{cpu['benchmark_listener']:.2f}; graph without the simulator "
+                     + ("n/a (simulator and bridge share a process)" if g is None else f"{g:.2f}")
+                     + f"; machine busy {cpu['machine_busy_cores']:.2f} of {os.cpu_count()} cores")
+    jit = result.get("reference_period_jitter_ms")
+    if jit and jit.get("n"):
+        lines.append(f"generator period in the loop (reference stamps, n={jit['n']}): |dt - 2 ms| p50 "
+                     f"{jit['p50']:.3f} ms, p99 {jit['p99']:.3f} ms, max {jit['max']:.1f} ms")
     if result.get("refused"):
         lines.append(f"{result['refused']}: no closed-loop timing from it")
     else:

@@ -7,6 +7,7 @@ finalise bags and state), then SIGTERM, then SIGKILL, each after a grace period.
 """
 from __future__ import annotations
 
+import math
 import os
 import pathlib
 import signal
@@ -70,6 +71,23 @@ class NodeProcess:
         return cls(cmd, pathlib.Path(log_dir) / f"{name or exe}.log", env, label=name or exe)
 
     @classmethod
+    def graph(cls, nodes, log_dir, env: dict, params=None, params_file=None):
+        """The motion nodes `nodes` (names of nodes.graph_host.NODES) in one process: the node's
+        own executable for one, `hexo_graph` for several; `params` (-p, every node) and
+        `params_file` (per node name) as for `ros2 run`. Labelled "a+b"."""
+        nodes = list(nodes)
+        label = "+".join(nodes)
+        extra = ["--params-file", str(params_file)] if params_file else []
+        if len(nodes) == 1:
+            package = "hexo_can_bridge" if nodes[0] == "can_bridge" else "hexo_motion"
+            cmd = [executable(package, nodes[0]), *ros_args(params)]
+        else:
+            cmd = [executable("hexo_motion", "hexo_graph"), *nodes, *ros_args(params)]
+        if extra:
+            cmd += extra if "--ros-args" in cmd else ["--ros-args", *extra]
+        return cls(cmd, pathlib.Path(log_dir) / f"{label}.log", env, label=label)
+
+    @classmethod
     def module(cls, module: str, log_dir, env: dict, args=(), label=None):
         cmd = [sys.executable, "-m", module, *args]
         label = label or module.rsplit(".", 1)[-1]
@@ -97,11 +115,38 @@ class NodeProcess:
         self._log.close()
         return self.proc.wait()
 
+    def cpu_seconds(self) -> float:
+        """CPU time (user + system, s) the process has used so far; NaN once it is gone."""
+        return process_cpu_seconds(self.proc.pid)
+
     def log_tail(self, lines: int = 20) -> str:
         try:
             return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
         except OSError:
             return ""
+
+
+def write_params_file(path, per_node: dict) -> pathlib.Path:
+    """A ROS 2 parameters file ({node name: {parameter: value}} as `<node>: ros__parameters:`
+    sections) at `path` (folders made); returns the path."""
+    import yaml
+
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": dict(values)} for node, values in per_node.items()},
+                                   sort_keys=True))
+    return path
+
+
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process `pid` (all its threads) from /proc; NaN when it is gone
+    or /proc is not there."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def free_domain_id(rng, low: int = 100, high: int = 200, tries: int = 6, probe: float = 1.5) -> int:

@@ -45,7 +45,9 @@ from hexo_common.topics import (ADAPTATION, COMMAND_SENT, DIAGNOSTICS, GAIT_PHAS
 
 from ..core.tracking_metrics import AFTER_WINDOW, DEFINITIONS, cycle_exclusions, per_cycle_rmse, series_summary
 from . import control
-from .processes import NodeProcess, free_domain_id, native_vcan, ros_env
+from ..nodes.graph_host import parse_groups
+from .processes import NodeProcess, free_domain_id, ros_env, write_params_file
+from .sim_rig import CAN_BUSES, choose_bus, start_exoskeleton
 
 TRAIN_SUBJECTS = ("train_1", "train_2", "train_3")
 TEST_SUBJECTS = (
@@ -56,6 +58,12 @@ TEST_SUBJECTS = (
 RECORDED = list(GRAPH)
 LEFT = ("left_hip", "left_knee")
 NO_CYCLE = "no cycle walked under control"
+# The motion nodes' processes in the demo (hexo_graph composes a group of several): measured with
+# `hexo-bench graph --compare` (docs/decisions.md, "Executors and composition").
+DEMO_GROUPS = (("gait_phase", "promp_generator", "pibb_adapter"),)
+# SCHED_FIFO priority of the 500 Hz path (bridge, gait phase, generator; hexo_common.realtime):
+# on 2 cores at 1x real time the loop safe-stops without it (docs/decisions.md, "Real time").
+DEMO_REALTIME = 50
 LIMITS_FILE = "hexo_motion.yaml"      # the params file (joint limits) of the run, copied into --out
 
 
@@ -75,8 +83,11 @@ def _progress(label: str, done: float, total: float, width: int = 30) -> None:
 class StageRunner:
     """One simulated subject walking while a chosen part of the graph runs and is recorded."""
 
-    def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float, limits=None):
+    def __init__(self, out: pathlib.Path, env: dict, bus: str, rate: float, limits=None, groups=None,
+                 realtime: int = 0):
         self.out, self.env, self.bus, self.rate = out, env, bus, rate
+        self.groups = groups or DEMO_GROUPS       # motion nodes per process (nodes.graph_host)
+        self.realtime = int(realtime)             # SCHED_FIFO priority of the 500 Hz path (0 = normal)
         self.limits = limits if limits is not None else control.load_limits()
         self.key = _load_key(env.get("HEXO_KEY_FILE"))   # to tell this run's references from a foreign publisher
         self.sim_time = True     # every node follows the simulator's /clock (see demo.sim_host)
@@ -92,34 +103,33 @@ class StageRunner:
         try:
             rec_args = ["-o", str(bag), "--topics", *RECORDED] + (["--use-sim-time"] if self.sim_time else [])
             procs.append(NodeProcess.node("hexo_motion", "recorder", logs, self.env, args=rec_args))
-            procs.append(NodeProcess.node("hexo_motion", "gait_phase", logs, self.env, params=common))
+            fifo = {"realtime_priority": self.realtime}
+            per_node = {"gait_phase": {**common, **fifo}}
             if model is not None:
-                procs.append(NodeProcess.node("hexo_motion", "promp_generator", logs, self.env,
-                                              params={**common, "model_file": str(model)}))
-                procs.append(NodeProcess.node("hexo_motion", "pibb_adapter", logs, self.env, params={
+                per_node["promp_generator"] = {**common, **fifo, "model_file": str(model)}
+                per_node["pibb_adapter"] = {
                     **common, "model_file": str(model), "state_file": str(self.out / "state" / f"{name}.json"),
-                    "resume": False, "seed": seed, **(adapter_params or {})}))
+                    "resume": False, "seed": seed, **(adapter_params or {})}
+            params_file = write_params_file(logs / "parameters.yaml", per_node)
+            for group in self.groups:                    # the motion nodes, composed as configured
+                group = [n for n in group if n in per_node]
+                if group:
+                    procs.append(NodeProcess.graph(group, logs, self.env, params_file=params_file))
             time.sleep(3.0)                              # processes up and DDS discovery done
             for p in procs:
                 if not p.alive():
                     raise RuntimeError(f"{p.label} exited at start:\n{p.log_tail()}")
             sim_args = ["--subject", subject, "--seed", str(seed), "--duration", str(seconds)]
-            if self.bus == "virtual":
-                sim = NodeProcess.module("hexo_motion.demo.sim_host", logs, self.env, label="sim_host",
-                                         args=[*sim_args, "--rate", str(self.rate), "--channel", f"hexo_{name}"])
-                procs.append(sim)
-            else:
-                procs.append(NodeProcess.node("hexo_can_bridge", "can_bridge", logs, self.env, params={
-                    **common, "interface": "socketcan", "channel": "vcan0"}))
-                sim = NodeProcess.node("hexo_sim_node", "sim", logs, self.env, args=[*sim_args, "--rate", str(self.rate)],
-                                       params={"interface": "socketcan", "channel": "vcan0"})
-                procs.append(sim)
+            started = start_exoskeleton(self.bus, f"hexo_{name}", logs, self.env, sim_args, self.rate,
+                                        realtime_priority=self.realtime)
+            procs.extend(started)
+            sim = started[-1]
             if model is not None:   # once references flow, the operator clears the start-up safe stop
                 procs.append(NodeProcess.module("hexo_motion.demo.operator", logs, self.env, label="operator"))
             start = time.monotonic()
             expected = seconds / self.rate
-            while sim.alive():
-                _progress(f"{name} ({subject})", time.monotonic() - start, expected)
+            while sim.alive():          # (the bar stops short of 100 % until the walk has ended)
+                _progress(f"{name} ({subject})", min(time.monotonic() - start, 0.999 * expected), expected)
                 time.sleep(0.25)
                 if time.monotonic() - start > 3 * expected + 30:
                     raise RuntimeError(f"simulation of {subject} did not finish in time")
@@ -521,15 +531,29 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/demo", help="output folder (bags, plots, report)")
     ap.add_argument("--train-seconds", type=float, default=25.0, help="walk of each training subject (s)")
     ap.add_argument("--test-seconds", type=float, default=20.0, help="walk of each new subject (s)")
-    ap.add_argument("--rate", type=float, default=0.5,
-                    help="simulated seconds per wall second (all nodes follow the simulator's /clock); the "
-                         "default half speed leaves a 2-core machine headroom for the ~10 Python processes")
+    ap.add_argument("--rate", type=float, default=1.0,
+                    help="simulated seconds per wall second (all nodes follow the simulator's /clock; default: "
+                         "real time)")
     ap.add_argument("--torque-seconds", type=float, default=40.0,
                     help="walk of the black-box (interaction-torque cost) demonstration; 0 skips it")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--groups", default=",".join("+".join(g) for g in DEMO_GROUPS),
+                    help="the motion nodes per process (hexo_graph composes a group), e.g. "
+                         "gait_phase+promp_generator,pibb_adapter or gait_phase,promp_generator,pibb_adapter")
+    ap.add_argument("--realtime", type=int, default=DEMO_REALTIME,
+                    help=f"SCHED_FIFO priority of the bridge, gait phase and generator (1-98; 0 = normal scheduling; "
+                         f"default {DEMO_REALTIME}; where the OS refuses, the nodes warn and run normally)")
+    ap.add_argument("--can", default="auto", choices=["auto", *CAN_BUSES],
+                    help="the simulator's CAN bus to the bridge (auto: socketcan when vcan0 exists, else unix)")
     ap.add_argument("--reanalyse", action="store_true",
                     help="walk nothing: recompute the report and figures from the bags and model of a finished run in --out")
     args = ap.parse_args(argv)
+    try:
+        args.groups = parse_groups(args.groups)
+    except ValueError as err:
+        ap.error(f"--groups: {err}")
+    if not 0 <= args.realtime <= 98:
+        ap.error(f"--realtime must be in 0..98 (0 = normal scheduling), got {args.realtime}")
     out = pathlib.Path(args.out).resolve()
     if args.reanalyse:
         return _reanalyse(out)
@@ -546,19 +570,17 @@ def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
     limits_src = control.limits_file()
     shutil.copyfile(limits_src, out / LIMITS_FILE)
     limits = control.load_limits(out / LIMITS_FILE)
-    if native_vcan():
-        bus = "socketcan"
-        _say("CAN: native SocketCAN vcan0 found: simulator and bridge run as separate processes on it.")
-    else:
-        bus = "virtual"
-        _say("CAN: this kernel has no SocketCAN vcan0 (on Linux: `sudo modprobe vcan && sudo ip link add vcan0 "
-             "type vcan && sudo ip link set up vcan0`); using python-can's in-process virtual bus instead "
-             "(simulator and bridge share one process).")
+    bus = choose_bus(args.can)
+    _say({"socketcan": "CAN: SocketCAN vcan0: the simulator and the bridge run as separate processes on it.",
+          "unix": "CAN: no SocketCAN vcan0 here (on Linux: `sudo modprobe vcan && sudo ip link add vcan0 type vcan "
+                  "&& sudo ip link set up vcan0`): the simulator and the bridge run as separate processes on "
+                  "hexo_unix, a CAN bus over Unix sockets (hexo_can_bridge.unix_bus).",
+          "virtual": "CAN: python-can's in-process virtual bus: the simulator and the bridge share one process."}[bus])
     _say(f"DDS: shared-memory transport only, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; outputs in {out}")
     _say(f"Commands are signed with a key of this run only ({key}, mode 0600, removed at the end); joint limits "
          f"from {limits_src} (copied to {out / LIMITS_FILE}). The bridge starts stopped: once references flow, "
          "the operator step enables the drives (signed operator reset, then the ARM's reset).")
-    walk = StageRunner(out, env, bus, args.rate, limits)
+    walk = StageRunner(out, env, bus, args.rate, limits, groups=args.groups, realtime=args.realtime)
 
     _say("\n[1/3] Training subjects walk in zero-force mode (recorded to MCAP)")
     train_bags = [walk.run(f"train_{i + 1}", subj, args.train_seconds, args.seed + i)
@@ -585,7 +607,9 @@ def _walk_all(args, out: pathlib.Path, key: pathlib.Path) -> int:
         torque_bag = walk.run(f"torque_{subj}", subj, args.torque_seconds, args.seed + 20, model=model_path,
                               adapter_params={"cost_mode": "interaction_torque"})
     text = report(out, model_path, test_bags, torque_bag,
-                  f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time.",
+                  f"Left leg (as in the paper); bus: {bus}; simulated time at {args.rate} x real time; motion "
+                  f"nodes per process: {' | '.join('+'.join(g) for g in args.groups)}; SCHED_FIFO "
+                  f"{args.realtime or 'off'} for the 500 Hz path.",
                   train_bags=train_bags, limits=limits, key=walk.key)
     _say("\n" + text)
     _say(f"bags: {out / 'bags'}   plots: {out}/fig*.png   report: {out / 'results.md'}")

@@ -19,6 +19,9 @@ import rclpy.executors
 from rclpy.parameter import Parameter
 
 from hexo_can_bridge.bridge_node import CanBridgeNode
+from hexo_common.executors import make_executor
+
+from .sim_rig import demo_bridge_parameters, demo_sim_parameters
 from hexo_sim_node.sim_node import SimNode
 
 
@@ -43,37 +46,14 @@ def main(argv=None) -> int:
     # instant it describes, so a CPU hiccup delays messages but never distorts their time base
     # (the graph's nodes run with use_sim_time). The bridge keeps those frame stamps.
     bridge = CanBridgeNode(parameter_overrides=[
-        Parameter("interface", value="virtual"), Parameter("channel", value=args.channel),
-        # Every age check of the bridge (watchdog, stale sensors, reference age) runs on its node
-        # clock, i.e. on simulated time here: no timeout is scaled by the rate by hand. The command
-        # signing key comes from $HEXO_KEY_FILE (the demo sets it to its per-run key).
-        Parameter("use_sim_time", value=True), Parameter("stamp_source", value="kernel"),
-        # The simulator and the bridge share this Python process (and its GIL) on a 2-core machine:
-        # the bridge's receive thread can lag the simulator's frames by 10-20 ms of simulated time,
-        # which the real bridge's 10 ms sensor interlock would call a dead sensor. Here it is 50 ms
-        # (said in the README; the real bridge keeps its default, tested in test/can and test/vcan).
-        Parameter("sensor_timeout", value=args.sensor_timeout),
-        # Likewise the reference path: ten Python processes on 2 cores stall the generator or this
-        # executor for 100-200 ms of simulated time now and then (issue 10, real time), and every
-        # safe stop is latched: the demo's graph runs with 0.3 s (real bridge default: 0.1 s).
-        Parameter("watchdog_timeout", value=args.watchdog_timeout),
-        Parameter("reference_max_age", value=args.watchdog_timeout)])
-    sim = SimNode({"interface": "virtual", "channel": args.channel, "subject": args.subject, "seed": args.seed,
-                   "mode": args.mode, "duration": args.duration, "real_time": False,
-                   "rate": args.rate, "publish_clock": True,
-                   # /clock at the generator's 500 Hz, not the 1 kHz tick: every node on sim time
-                   # handles each /clock message, and half of them would only cost CPU.
-                   "clock_rate_hz": 500.0,
-                   # Ground truth is for tests and plots: 100 Hz is plenty (heel-strike times in it
-                   # are exact values, not samples) and saves 400 large messages per second.
-                   "gt_rate_hz": 100.0})
-    # The simulated drives' own command timeout follows the same reasoning as the bridge's watchdog
-    # above (a real drive's is its firmware's, 50 ms in config/sim_subjects.yaml).
-    sim.sim.exo.params.command_timeout_s = max(sim.sim.exo.params.command_timeout_s, args.watchdog_timeout)
+        Parameter(k, value=v) for k, v in demo_bridge_parameters(
+            "virtual", args.channel, args.sensor_timeout, args.watchdog_timeout).items()])
+    sim = SimNode(demo_sim_parameters("virtual", args.channel) | {
+        "subject": args.subject, "seed": args.seed, "mode": args.mode, "duration": args.duration,
+        "real_time": False, "rate": args.rate, "drive_command_timeout": args.watchdog_timeout})
     # One executor thread: the simulator and the bridge's bus I/O run in their own threads; the
-    # executor only serves the reference subscription and timers (a MultiThreadedExecutor costs
-    # about half of this process's CPU in futures and wait-set bookkeeping, measured with py-spy).
-    executor = rclpy.executors.SingleThreadedExecutor()
+    # executor only serves the reference subscription and timers (hexo_common.executors).
+    executor = make_executor()
     executor.add_node(sim)
     executor.add_node(bridge)
     try:
