@@ -29,7 +29,8 @@ def test_torque_mode_executes_one_rollout_per_cycle_and_updates(domain_env, trai
     for m in reader.messages(["/hexo/adaptation", "/hexo/promp_weights"]):
         msg = reader.deserialize(m)
         (reports if m.topic == "/hexo/adaptation" else weights)[msg.leg].append(msg)
-    log = (tmp_path / "logs" / "torque" / "pibb_adapter.log").read_text()
+    # the log of the process that hosts the adapter (alone, or composed: "a+b+pibb_adapter.log")
+    log = next((tmp_path / "logs" / "torque").glob("*pibb_adapter*.log")).read_text()
     for leg in ("left", "right"):
         r = reports[leg]
         assert len(r) >= 2 * UPDATE_EVERY, f"{leg}: {len(r)} reports\n{log[-2000:]}"

@@ -23,7 +23,13 @@ HERE = pathlib.Path(__file__).resolve().parent
 
 def pytest_configure(config):
     """In the VM: measure the Python slowdown once (HEXO_HOST_CALIBRATION comes from the host)
-    and export it as HEXO_VCAN_SLOWDOWN for vcanutil.timeout_scale() and child processes."""
+    and export it as HEXO_VCAN_SLOWDOWN for vcanutil.timeout_scale() and child processes.
+
+    The group's nodes spin the SingleThreadedExecutor ($HEXO_EXECUTOR=single, unless set): with
+    the EventsExecutor (the default elsewhere) the bridge-and-simulator test twice lost the
+    simulated drives to command timeouts under the VM's x14 slowdown (docs/decisions.md,
+    "Executors"); the host tests and the demo run the EventsExecutor."""
+    os.environ.setdefault("HEXO_EXECUTOR", "single")
     host = os.environ.get("HEXO_HOST_CALIBRATION")
     if not host or "HEXO_VCAN_SLOWDOWN" in os.environ:
         return

@@ -28,13 +28,13 @@ import signal
 import socket
 import struct
 import subprocess
+import threading
 import time
 
 import numpy as np
 import pytest
 
 import vcanutil
-from support.listener import Listener as SupportListener
 
 
 STALE_TIMEOUT = 0.05  # the bridge's default stale_timeout (s); passed explicitly below
@@ -64,41 +64,42 @@ def stamp_s(t) -> float:
 
 
 # ---------------------------------------------------------------- the in-process listener
-class Listener(SupportListener):
-    """support.listener.Listener (rclpy node in the pytest process, spun by a background thread)
-    recording every message it receives as (monotonic receive time, msg), read here by key ("js",
-    "gt", ...: `got`, `since` returns the messages only); publishes `reference` at 50 Hz when set."""
-
-    close_timeout = 5.0
+class Listener:
+    """rclpy node in the pytest process, spun by a background thread. Records every message it
+    receives as (monotonic receive time, msg); publishes `reference` at 50 Hz when set."""
 
     def __init__(self, key_file: str):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from diagnostic_msgs.msg import DiagnosticArray
         from hexo_msgs.msg import ExoStatus, JointReference, ShoeForces, SimGroundTruth
         from sensor_msgs.msg import Imu, JointState
 
         self.JointReference = JointReference
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("vcan_bridge_sim_listener", context=self.ctx)
+        self.lock = threading.Lock()
+        self.got: dict[str, list] = {k: [] for k in ("js", "shoes", "imu", "status", "diag", "gt")}
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         sensor = QoSProfile(depth=1000, reliability=qos_profile_sensor_data.reliability)
-        subscriptions = (("js", JointState, "/hexo/joint_states", sensor),
-                         ("shoes", ShoeForces, "/hexo/shoe_forces", sensor),
-                         ("imu", Imu, "/hexo/imu", sensor),
-                         ("status", ExoStatus, "/hexo/status", latched),
-                         ("gt", SimGroundTruth, "/hexo/sim/ground_truth", reliable),
-                         # /diagnostics as serialized bytes, deserialized on demand: while the simulator
-                         # runs slower than real time (the VM) the bridge's stale set changes every few
-                         # cycles and it publishes a 22-status array each time; converting all of them
-                         # would starve this process.
-                         ("diag", DiagnosticArray, "/diagnostics", reliable))
-        super().__init__({topic: (typ, qos) for _, typ, topic, qos in subscriptions},
-                         name="vcan_bridge_sim_listener", raw={"/diagnostics"}, start=False)
-        self.got = {key: self.data[topic] for key, _, topic, _ in subscriptions}  # the same deques, by key
+        for key, typ, topic, qos in (("js", JointState, "/hexo/joint_states", sensor),
+                                     ("shoes", ShoeForces, "/hexo/shoe_forces", sensor),
+                                     ("imu", Imu, "/hexo/imu", sensor),
+                                     ("status", ExoStatus, "/hexo/status", latched),
+                                     ("gt", SimGroundTruth, "/hexo/sim/ground_truth", reliable)):
+            self.node.create_subscription(typ, topic, self._recorder(key), qos)
+        # /diagnostics as serialized bytes, deserialized on demand: while the simulator runs
+        # slower than real time (the VM) the bridge's stale set changes every few cycles and it
+        # publishes a 22-status array each time; converting all of them would starve this process.
         self.DiagnosticArray = DiagnosticArray
         self._diag_cache: dict[int, object] = {}
-        self.ref_pub = self.publisher(JointReference, "/hexo/reference",
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._recorder("diag"), reliable, raw=True)
+        self.ref_pub = self.node.create_publisher(JointReference, "/hexo/reference",
+                                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.reference = None  # (names, positions, velocities, status)
         from hexo_common.signing import LINK_GENERATOR, LINK_OPERATOR, Signer, load_key
         from hexo_msgs.srv import OperatorReset
@@ -108,13 +109,32 @@ class Listener(SupportListener):
         self.OperatorReset, self.Trigger = OperatorReset, Trigger
         self.reset_client = self.node.create_client(OperatorReset, "/can_bridge/operator_reset")
         self.arm_client = self.node.create_client(Trigger, "/hexo_sim/operator_reset")
-        self.start()
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, name="listener", daemon=True)
+        self.thread.start()
         # References from a thread of their own: a busy executor must not starve the stream
         # (the bridge's watchdog would command a safe stop, which latches the simulated ARM).
-        self.pub_thread = self.background(self._reference_loop, name="reference")
+        self.pub_thread = threading.Thread(target=self._reference_loop, name="reference", daemon=True)
+        self.pub_thread.start()
+
+    def _recorder(self, key):
+        def cb(msg):
+            with self.lock:
+                self.got[key].append((time.monotonic(), msg))
+        return cb
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # shutting down
+                if not self.ctx.ok():
+                    return
+                raise
 
     def _reference_loop(self):
-        while self.running:
+        while self.ctx.ok():
             ref = self.reference
             if ref is not None:
                 names, pos, vel, status = ref
@@ -125,10 +145,18 @@ class Listener(SupportListener):
                     from hexo_common.ros_signing import sign_message
                     self.ref_pub.publish(sign_message(self.ref_signer, msg))
                 except Exception:  # shutting down
-                    if not self.running:
+                    if not self.ctx.ok():
                         return
                     raise
             time.sleep(max(0.02, 0.005 * vcanutil.timeout_scale()))
+
+    def call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        fut = client.call_async(request)
+        if not vcanutil.wait_until(fut.done, timeout, 0.05):
+            return None
+        return fut.result()
 
     def enable_drives(self, timeout: float) -> str:
         """The operator: signed reset of the bridge (retried while it refuses, e.g. until
@@ -181,6 +209,11 @@ class Listener(SupportListener):
     def count_since(self, key: str, t0: float) -> int:
         with self.lock:
             return sum(1 for t, _ in self.got[key] if t >= t0)
+
+    def close(self):
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
 
 
 def bus_values(diag_array) -> dict | None:
@@ -568,14 +601,8 @@ def test_reference_becomes_command_frames_and_sim_reference(rig):
                 pytest.fail(f"sim ground truth never tracked {ref}; last truth reference "
                             f"{list(last[0].reference_position) if last else None}\n{rig.procs.tail('sim')}")
             t_track = time.monotonic()
-
-            def live_truth() -> int:     # truth samples with a live (finite) reference since t_track
-                return sum(1 for g in ls.since("gt", t_track)
-                           if np.all(np.isfinite(_by_name(g.joint_names, g.reference_position, rig.names))))
-            # (in the VM the slow simulator's drives time out between command frames now and then,
-            # and a truth sample then has no live reference: collect until 5 do)
-            vcanutil.wait_until(lambda: ls.count_since("gt", t_track) >= 30 and ls.count_since("js", t_track) >= 30
-                                and live_truth() >= 5, scaled(4.0), 0.1)
+            vcanutil.wait_until(lambda: ls.count_since("gt", t_track) >= 30 and ls.count_since("js", t_track) >= 30,
+                                scaled(4.0), 0.1)
             d_before = rig.latest_diag()
             time.sleep(0.3)
             gt, js = ls.since("gt", t_track), ls.since("js", t_track)

@@ -58,12 +58,18 @@ def test_launch_file_starts_only_installed_executables():
     share = pathlib.Path(get_package_share_directory("hexo_motion"))
     launch_file = share / "launch" / "hexo_graph.launch.py"
     tree = ast.parse(launch_file.read_text())
-    nodes = []
+    nodes, hosted = [], []
     for call in ast.walk(tree):
         if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node":
             kw = {k.arg: k.value.value for k in call.keywords if isinstance(k.value, ast.Constant)}
             nodes.append((kw["package"], kw["executable"]))
-    assert len(nodes) >= 5
+            if kw["executable"] == "hexo_graph":       # the composed motion nodes: names hexo_graph hosts
+                args = next(k.value for k in call.keywords if k.arg == "arguments")
+                hosted += [e.value for e in args.elts]
+                assert "name" not in kw, "a name= would rename every node hexo_graph hosts"
+    from hexo_motion.nodes.graph_host import MOTION_NODES, NODES
+    assert set(MOTION_NODES) <= set(hosted) and set(hosted) <= set(NODES), hosted
+    assert {exe for _, exe in nodes} >= {"sim", "can_bridge", "hexo_graph", "recorder"}
     for pkg, exe in nodes:
         path = pathlib.Path(get_package_prefix(pkg)) / "lib" / pkg / exe
         assert path.is_file() and os.access(path, os.X_OK), f"launch file starts {pkg}/{exe}: {path} missing"

@@ -1,9 +1,14 @@
 """Launch the HEXO motion graph on a real Jazzy install: `ros2 launch hexo_motion hexo_graph.launch.py
 model_file:=/path/model.json [state_file:=...] [channel:=can0] [key_file:=...] [use_sim:=false]`.
 
-Starts the CAN bridge (SocketCAN), gait phase, ProMP generator, PI^BB adapter and the MCAP recorder
-with config/hexo_motion.yaml (the one place of the joint limits: the bridge and the generator both
-enforce its `/**` joint_limits); `use_sim:=true` adds the simulated exoskeleton on the same bus.
+Starts the CAN bridge (SocketCAN) in a process of its own, gait phase + ProMP generator + PI^BB
+adapter composed in ONE process (`hexo_graph`, hexo_motion/nodes/graph_host.py: one executor; the
+adapter's updates run on its own worker thread) and the MCAP recorder, with config/hexo_motion.yaml
+(the one place of the joint limits: the bridge and the generator both enforce its `/**`
+joint_limits); `use_sim:=true` adds the simulated exoskeleton on the same bus.
+`realtime_priority:=50` (default 0 = normal scheduling) puts the bridge's and the motion nodes'
+processes on SCHED_FIFO with locked memory (hexo_common/realtime.py; where the OS refuses, the nodes
+warn and run normally): on a 2-core computer at real time the loop needs it (README, "Real time").
 
 Commands are signed: the bridge, the generator and the adapter read the deployment's key from
 `key_file` ("" = $HEXO_KEY_FILE, else ~/.config/hexo/command.key; create it once with
@@ -35,6 +40,7 @@ def generate_launch_description():
     channel = LaunchConfiguration("channel")
     use_sim = LaunchConfiguration("use_sim")
     key = LaunchConfiguration("key_file")
+    realtime = LaunchConfiguration("realtime_priority")
     return LaunchDescription([
         DeclareLaunchArgument("model_file", description="ProMP model written by hexo-learn"),
         DeclareLaunchArgument("state_file", default_value="", description="persisted PI^BB state"),
@@ -43,16 +49,19 @@ def generate_launch_description():
                               description="command signing key (hexo-keygen); '' = $HEXO_KEY_FILE or "
                                           "~/.config/hexo/command.key"),
         DeclareLaunchArgument("use_sim", default_value="false", description="also start the simulator"),
+        DeclareLaunchArgument("realtime_priority", default_value="0",
+                              description="SCHED_FIFO priority of the bridge and motion processes (0 = normal)"),
         DeclareLaunchArgument("record_dir", default_value="hexo_bag", description="MCAP output folder"),
         Node(package="hexo_sim_node", executable="sim", name="hexo_sim", condition=IfCondition(use_sim),
              parameters=[{"interface": "socketcan", "channel": channel}]),
         Node(package="hexo_can_bridge", executable="can_bridge", name="can_bridge",
-             parameters=[params, {"interface": "socketcan", "channel": channel, "key_file": key}]),
-        Node(package="hexo_motion", executable="gait_phase", name="gait_phase", parameters=[params]),
-        Node(package="hexo_motion", executable="promp_generator", name="promp_generator",
-             parameters=[params, {"model_file": model, "key_file": key}]),
-        Node(package="hexo_motion", executable="pibb_adapter", name="pibb_adapter",
-             parameters=[params, {"model_file": model, "state_file": state, "key_file": key}]),
+             parameters=[params, {"interface": "socketcan", "channel": channel, "key_file": key,
+                                  "realtime_priority": realtime}]),
+        # One process for the three motion nodes (no `name=`: it would rename every hosted node).
+        Node(package="hexo_motion", executable="hexo_graph",
+             arguments=["gait_phase", "promp_generator", "pibb_adapter"],
+             parameters=[params, {"model_file": model, "state_file": state, "key_file": key,
+                                  "realtime_priority": realtime}]),
         # Records every topic, /hexo/command_sent (what the bridge put on the bus) and /hexo/status included.
         Node(package="hexo_motion", executable="recorder", name="recorder",
              arguments=["--output", LaunchConfiguration("record_dir")]),

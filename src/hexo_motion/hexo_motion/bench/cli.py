@@ -70,6 +70,10 @@ def main(argv=None) -> int:
                    help="motion nodes per process, e.g. gait_phase+promp_generator,pibb_adapter (default: one each)")
     g.add_argument("--realtime", type=int, default=0,
                    help="SCHED_FIFO priority of the bridge, gait phase and generator (1-98; 0 = normal scheduling)")
+    g.add_argument("--sensor-timeout", type=float, default=0.05,
+                   help="the bridge's sensor interlock (simulated s; the demo's 0.05, a real bridge's 0.01)")
+    g.add_argument("--watchdog-timeout", type=float, default=0.3,
+                   help="the bridge's reference watchdog and max age (simulated s; the demo's 0.3, a real bridge's 0.1)")
     g.add_argument("--compare", action="store_true",
                    help="run the closed loop under each configuration of bench.graph_timing.COMPARED, the "
                         "first (the graph before issue 10) as the baseline, and print the comparison table")

@@ -122,6 +122,8 @@ class LoopConfig:
     bus: str = "auto"
     groups: tuple = (("gait_phase",), ("promp_generator",), ("pibb_adapter",))
     realtime: int = 0
+    sensor_timeout: float = 0.05        # the bridge's interlocks (demo.sim_rig.demo_bridge_parameters)
+    watchdog_timeout: float = 0.3
 
 
 _COMPOSED = (("gait_phase", "promp_generator"), ("pibb_adapter",))
@@ -164,7 +166,8 @@ def run(seconds: float = 10.0, rate: float = 1.0, bus: str = "auto", configs=Non
             os.makedirs(loop_dir, exist_ok=True)
             res = _closed_loop(cfg, seconds, rate, env, loop_dir, model, key, context)
             res["config"] = {"label": cfg.label, "executor": cfg.executor, "bus": cfg.bus,
-                             "groups": ["+".join(g) for g in cfg.groups], "realtime": cfg.realtime}
+                             "groups": ["+".join(g) for g in cfg.groups], "realtime": cfg.realtime,
+                             "sensor_timeout": cfg.sensor_timeout, "watchdog_timeout": cfg.watchdog_timeout}
             out["loops"].append(res)
     finally:
         rclpy.shutdown(context=context)
@@ -231,7 +234,8 @@ def _closed_loop(cfg: LoopConfig, seconds, rate, env, tmp, model, key, context) 
     time.sleep(3.0)
     exo = start_exoskeleton(choose_bus(cfg.bus), "hexo_bench", tmp, env,
                             ["--subject", "new_short_light", "--duration", str(2 * seconds)], rate,
-                            realtime_priority=cfg.realtime)
+                            realtime_priority=cfg.realtime, sensor_timeout=cfg.sensor_timeout,
+                            watchdog_timeout=cfg.watchdog_timeout)
     sim = exo[-1]
     operator = NodeProcess.module("hexo_motion.demo.operator", tmp, env, label="operator")
     # CPU of every process over the walk, from 3 s in to 2 s before its end (the simulator's
@@ -282,8 +286,10 @@ def main(args) -> int:
         groups = parse_groups(args.groups) if args.groups else LoopConfig("").groups
         configs = (LoopConfig(f"{args.executor} executors, {args.can} CAN, "
                               + " | ".join("+".join(g) for g in groups)
-                              + (f", SCHED_FIFO {args.realtime}" if args.realtime else ""),
-                              args.executor, args.can, groups, args.realtime),)
+                              + (f", SCHED_FIFO {args.realtime}" if args.realtime else "")
+                              + f", interlocks {args.sensor_timeout * 1e3:.0f} ms / {args.watchdog_timeout * 1e3:.0f} ms",
+                              args.executor, args.can, groups, args.realtime, args.sensor_timeout,
+                              args.watchdog_timeout),)
     result = run(seconds=args.seconds, rate=args.rate, bus=args.can, configs=configs)
     if args.json:
         print(json.dumps(result, indent=2))

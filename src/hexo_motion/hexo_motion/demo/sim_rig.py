@@ -67,18 +67,21 @@ def demo_sim_parameters(interface: str, channel: str, watchdog_timeout: float = 
 
 
 def start_exoskeleton(bus: str, channel: str, log_dir, env: dict, sim_args: list, rate: float,
-                      realtime_priority: int = 0) -> list:
+                      realtime_priority: int = 0, sensor_timeout: float = 0.05, watchdog_timeout: float = 0.3) -> list:
     """Start the simulated exoskeleton and the CAN bridge on `bus` (a key of CAN_BUSES; `channel`
     names a unix or virtual channel of this run, vcan0 is used on socketcan) as NodeProcesses
     logging into `log_dir`, the simulator paced at `rate` x real time with `sim_args` (--subject,
     --seed, --duration ...), the bridge at SCHED_FIFO `realtime_priority` (0 = normal; not with
-    the virtual bus, where it would share the simulator's process). Returns the started processes,
-    the simulator LAST (it ends the walk)."""
+    the virtual bus, where it would share the simulator's process) and the demo's interlock
+    timeouts (demo_bridge_parameters; the drives' timeout follows the watchdog's). Returns the
+    started processes, the simulator LAST (it ends the walk)."""
     from .processes import NodeProcess
 
     if bus == "virtual":
         return [NodeProcess.module("hexo_motion.demo.sim_host", log_dir, env, label="sim_host",
-                                   args=[*sim_args, "--rate", str(rate), "--channel", channel])]
+                                   args=[*sim_args, "--rate", str(rate), "--channel", channel,
+                                         "--sensor-timeout", str(sensor_timeout),
+                                         "--watchdog-timeout", str(watchdog_timeout)])]
     interface = CAN_BUSES[choose_bus(bus)]
     if bus == "socketcan":
         # the kernel stamps vcan0's frames on the wall clock: the bridge keeps its stamp defaults
@@ -86,9 +89,9 @@ def start_exoskeleton(bus: str, channel: str, log_dir, env: dict, sim_args: list
         bridge_params = {"use_sim_time": True, "interface": interface, "channel": channel,
                          "realtime_priority": realtime_priority}
     else:
-        bridge_params = demo_bridge_parameters(interface, channel, realtime_priority=realtime_priority)
+        bridge_params = demo_bridge_parameters(interface, channel, sensor_timeout, watchdog_timeout, realtime_priority)
     bridge = NodeProcess.node("hexo_can_bridge", "can_bridge", log_dir, env, params=bridge_params)
     time.sleep(1.0)                        # the bridge's bus is open before the first frame
     sim = NodeProcess.node("hexo_sim_node", "sim", log_dir, env, args=[*sim_args, "--rate", str(rate)],
-                           params=demo_sim_parameters(interface, channel))
+                           params=demo_sim_parameters(interface, channel, watchdog_timeout))
     return [bridge, sim]

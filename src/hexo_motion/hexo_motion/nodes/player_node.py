@@ -171,13 +171,15 @@ class BagPlayer(Node):
         msg.clock = ns_to_stamp(bag_time_ns)
         self.clock_pub.publish(msg)
 
-    def _sleep_until(self, wall_target: float, wall_start: float, bag_start: int, state: dict):
-        """Sleep to ``wall_target`` (monotonic s), publishing /clock on its period meanwhile."""
+    def _sleep_until(self, wall_target: float, wall_start: float, bag_start: int, state: dict, bag_target: int):
+        """Sleep to ``wall_target`` (monotonic s), publishing /clock on its period meanwhile; the
+        clock never passes ``bag_target`` (ns), the bag time of the message waited for (an
+        overslept wake-up would otherwise put /clock ahead of the data)."""
         rate = self.args.rate
         while not self.stop.is_set():
             now = time.monotonic()
             if self.clock_pub is not None and now >= state["next_clock"]:
-                self.publish_clock(bag_start + int((now - wall_start) * rate * 1e9))
+                self.publish_clock(min(bag_target, bag_start + int((now - wall_start) * rate * 1e9)))
                 state["next_clock"] = now + 1.0 / self.args.clock_rate
             remaining = wall_target - now
             if remaining <= 0:
@@ -212,7 +214,7 @@ class BagPlayer(Node):
             if message.log_time < bag_start:
                 continue
             target = wall_start + (message.log_time - bag_start) / 1e9 / rate
-            self._sleep_until(target, wall_start, bag_start, state)
+            self._sleep_until(target, wall_start, bag_start, state, message.log_time)
             if self.stop.is_set():
                 break
             self.publishers_by_topic[message.topic].publish(message.data)
