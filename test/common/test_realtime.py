@@ -14,10 +14,8 @@ from hexo_common.realtime import MAX_PRIORITY, enter_realtime
 _CHILD = textwrap.dedent("""
     import json, os, sys, threading, time
     from hexo_common.realtime import enter_realtime
-    if len(sys.argv) > 2:
-        os.setgid(65534); os.setuid(65534)            # an unprivileged user: no CAP_SYS_NICE, rtprio 0
     stop = threading.Event()
-    threads = [threading.Thread(target=stop.wait) for _ in range(3)]
+    threads = [threading.Thread(target=stop.wait, daemon=True) for _ in range(3)]
     for t in threads: t.start()
     out = enter_realtime(int(sys.argv[1]), lock_memory=False)
     late = threading.Thread(target=lambda: policies.append(os.sched_getscheduler(0)))
@@ -58,9 +56,20 @@ def test_every_thread_gets_fifo_and_later_threads_inherit_it():
     assert got["priority"] == 20 and "SCHED_FIFO priority 20 on" in got["message"]
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become an unprivileged user")
-def test_without_the_privilege_it_says_so_and_leaves_every_thread_normal():
-    got = _child(20, "unprivileged")
-    assert not got["applied"] and got["threads"] == 0
-    assert "refused" in got["message"] and "CAP_SYS_NICE" in got["message"] and "normal scheduling" in got["message"]
-    assert set(got["policies"]) == {os.SCHED_OTHER} and got["late"] == [os.SCHED_OTHER]
+def test_a_refusal_part_way_puts_the_switched_threads_back(monkeypatch):
+    """All or nothing: when the OS refuses SCHED_FIFO for the 2nd thread, the 1st goes back to
+    SCHED_OTHER and the outcome says why (the OS calls recorded, none made)."""
+    from hexo_common import realtime
+    calls = []
+
+    def fake(tid, policy, param):
+        calls.append((tid, policy, param.sched_priority))
+        if policy == os.SCHED_FIFO and len([c for c in calls if c[1] == os.SCHED_FIFO]) == 2:
+            raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(realtime, "_threads", lambda: [101, 102, 103])
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", fake)
+    out = realtime.enter_realtime(20)
+    assert calls == [(101, os.SCHED_FIFO, 20), (102, os.SCHED_FIFO, 20), (101, os.SCHED_OTHER, 0)]
+    assert not out.applied and out.threads == 0 and not out.memory_locked
+    assert "refused" in out.message and "CAP_SYS_NICE" in out.message and "normal scheduling" in out.message
