@@ -10,7 +10,7 @@ Contract of `run_node`:
   includes the parameter, joint-limit, mapping and signing-key errors, and OSError: a file or bus
   that cannot be opened) prints `[<name>] error: <message>` to stderr and returns 2.
 * Spins (`hexo_common.executors.make_executor()`: $HEXO_EXECUTOR, default the EventsExecutor)
-  until Ctrl-C, SIGTERM (turned into a clean rclpy shutdown so
+  until Ctrl-C, SIGTERM (noted by the handler, acted on between spins: a clean rclpy shutdown so
   persisted state and files are finalised), the context shutting down, or `until(node)` turning
   true (checked every `poll` s; e.g. a simulator that ran its duration).
 * Always calls the node's `close()` (if it has one), destroys the node and shuts rclpy down.
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 from typing import Callable, Optional, Sequence
 
 STARTUP_ERRORS = (ValueError, OSError, KeyError)
@@ -57,11 +58,15 @@ def run_nodes(factories: Sequence[Callable[[], object]], args: Optional[Sequence
         except STARTUP_ERRORS as err:
             print(f"[{name}] error: {err}", file=sys.stderr, flush=True)
             return 2
-        previous = signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+        # SIGTERM only sets a flag that the spin loop reads between spins (every `poll` s): a
+        # shutdown called from inside the handler could run in the middle of a callback the C++
+        # EventsExecutor is dispatching, and the process then hung instead of exiting.
+        terminated = threading.Event()
+        previous = signal.signal(signal.SIGTERM, lambda *_: terminated.set())
         for node in nodes:
             executor.add_node(node)
         try:
-            while rclpy.ok() and not (until is not None and until(nodes)):
+            while rclpy.ok() and not terminated.is_set() and not (until is not None and until(nodes)):
                 executor.spin_once(timeout_sec=poll)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
